@@ -45,7 +45,8 @@ class Task:
     kwargs: dict[str, Any] = field(default_factory=dict)
 
 
-# Budgets: 30K steps for locomotion (about 15 min per cell on one core), fewer for the small tasks
+# Budgets: 30K steps for locomotion and PointMaze (21-23 min per cell with two cells on a 2-core machine), 15K for
+# MountainCar (about 10 min): 69 cells are about 24 core-hours, what a few sessions of this project's machines allow
 TASKS: dict[str, Task] = {
     "hopper-random": Task("Hopper-v5", "local/hopper/random-v0", 30_000),
     "hopper-medium": Task("Hopper-v5", "local/hopper/medium-v0", 30_000),
