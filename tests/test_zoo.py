@@ -202,12 +202,12 @@ def test_experiment_from_dataset(pendulum_dataset):
     experiment = prepare_experiment(["--dataset", "test/pendulum/random-v0", "-n", "10"])
     assert experiment.env_id == "Pendulum-v1"  # recovered from the dataset
     assert experiment.entry_key == "Pendulum-v1"  # no entry for the dataset: the environment's
-    # neither the dataset nor its environment has an entry: `default`
+    assert experiment.hyperparams["offline_dataset"] == "test/pendulum/random-v0"
+    assert experiment.argv[:2] == ["-n", "10"] and experiment.argv[-4:-2] == ["--env", "Pendulum-v1"]
+    # Neither the dataset nor its environment has an entry: `default`
     env = gym.make("MountainCarContinuous-v0")
     write_episodes("test/mountaincar/random-v0", rollout_episodes(env, 1), env.observation_space, env.action_space, env=env)
     assert prepare_experiment(["--dataset", "test/mountaincar/random-v0"]).entry_key == "default"
-    assert experiment.hyperparams["offline_dataset"] == "test/pendulum/random-v0"
-    assert experiment.argv[:2] == ["-n", "10"] and experiment.argv[-4:-2] == ["--env", "Pendulum-v1"]
     # An entry of a dataset that is not stored locally gives its env
     with pytest.warns(UserWarning, match="not in the local Minari store"):
         assert prepare_experiment(["--dataset", "D4RL/pen/expert-v2"]).env_id == "AdroitHandPen-v1"
