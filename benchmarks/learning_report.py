@@ -59,7 +59,7 @@ def write_report(
     output: str,
 ) -> None:
     """
-    Write ``results.md`` and ``curves.png``, ``ablation_k.png``, ``q_values.png`` into ``output``.
+    Write ``results.md`` and ``curves.png``, ``ablation_k.png``, ``q_values.png``, ``investigation.png`` into ``output``.
 
     :param cells: the finished cells (one dict per results file)
     :param tasks: the task table of ``learning.py``
@@ -134,16 +134,27 @@ def write_report(
             _format(average(ablation_task, method), n_seeds),
         )
         lines.append(f"| {LABELS[method]} | {final_score} | {average_score} |")
-    lines += ["", "## Every (task, method) with finished cells", "", "| task | method | seeds | final score | average score |"]
-    lines.append("| --- | --- | --- | --- | --- |")
+    lines += [
+        "",
+        "## Every (task, method) with finished cells",
+        "",
+        'Investigation variants included (plotted in `investigation.png`). "first evaluation" is the score at the '
+        'first evaluation point (how fast learning starts), "final Q" the mean Q of the (meta) critic on a fixed '
+        "batch of dataset transitions at the end.",
+        "",
+        "| task | method | seeds | first evaluation | final score | average score | final Q |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for (task_name, method), group in sorted(by_key.items()):
-        label = LABELS.get(method, method)
+        first = [cell["normalized_score"][0] for cell in group if cell["normalized_score"]]
+        final_q = [cell["q_value"][-1] for cell in group if cell["q_value"]]
         lines.append(
-            f"| {task_name} | {label} | {len(group)} | {_format(final(task_name, method), n_seeds)} "
-            f"| {_format(average(task_name, method), n_seeds)} |"
+            f"| {task_name} | {LABELS.get(method, method)} | {len(group)} | {_format(first, n_seeds)} "
+            f"| {_format(final(task_name, method), n_seeds)} | {_format(average(task_name, method), n_seeds)} "
+            f"| {_format(final_q, n_seeds) if final_q else 'n/a'} |"
         )
     done = sum(len(v) for v in by_key.values())
-    lines += ["", f"Cells done: {done}. Plots: `curves.png`, `ablation_k.png`, `q_values.png`."]
+    lines += ["", f"Cells done: {done}. Plots: `curves.png`, `ablation_k.png`, `q_values.png`, `investigation.png`."]
     if cells:
         versions = cells[0]["versions"]
         commits = sorted({cell["commit"][:10] for cell in cells})
@@ -214,3 +225,21 @@ def _plot(
     fig.tight_layout()
     fig.savefig(os.path.join(output, "q_values.png"), dpi=110)
     plt.close(fig)
+
+    # Investigation variants (issue #6: why MOORL lags where it does), beside the main methods of their task
+    variants = {
+        task: [m for m in LABELS if m not in main_methods and (task != ablation_task or m not in ablation_methods)]
+        for task in tasks
+    }
+    variants = {task: [m for m in methods if by_key.get((task, m))] for task, methods in variants.items()}
+    investigated = [task for task, methods in variants.items() if methods]
+    if investigated:
+        fig, axes = plt.subplots(len(investigated), 2, figsize=(10, 3.6 * len(investigated)), squeeze=False)
+        for (score_ax, q_ax), task in zip(axes, investigated, strict=True):
+            methods = [m for m in main_methods if m != "sac"] + variants[task]
+            panel(score_ax, task, methods, "normalized_score", "normalised score")
+            panel(q_ax, task, methods, "q_value", "mean Q on dataset batch")
+        fig.suptitle("Investigation variants, mean ± standard error over seeds")
+        fig.tight_layout()
+        fig.savefig(os.path.join(output, "investigation.png"), dpi=110)
+        plt.close(fig)
