@@ -1,0 +1,55 @@
+"""The learning benchmark's report (issue #6): table and figures rebuilt from whatever cells are done."""
+
+import os
+import sys
+from types import SimpleNamespace
+from typing import Any
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
+from learning_report import write_report  # type: ignore[import-not-found]
+
+
+def _cell(task: str, method: str, seed: int, scores: list[float], q_values: list[float]) -> dict[str, Any]:
+    return {
+        "task": task,
+        "method": method,
+        "seed": seed,
+        "timesteps": [5_000 * (i + 1) for i in range(len(scores))],
+        "normalized_score": scores,
+        "q_value": q_values,
+        "commit": "0123456789abcdef",
+        "versions": {"sb3_moorl": "test"},
+    }
+
+
+def test_report_marks_missing_cells_and_plots_investigation_variants(tmp_path: Any) -> None:
+    tasks = {"maze": SimpleNamespace(timesteps=10_000), "hopper": SimpleNamespace(timesteps=10_000)}
+    cells = [
+        _cell("maze", "symmetric", 0, [60.0, 90.0], [1.0, 2.0]),
+        _cell("maze", "symmetric", 1, [50.0, 100.0], [1.0, 3.0]),
+        _cell("maze", "moorl", 0, [30.0, 80.0], [2.0, 8.0]),
+        _cell("maze", "moorl", 1, [40.0, 90.0], [2.0, 9.0]),
+        _cell("maze", "moorl-symmetric", 0, [70.0, 95.0], [1.0, 2.5]),
+    ]
+    write_report(cells, tasks, ["sac", "symmetric", "moorl"], "hopper", ["moorl-k2", "moorl"], [0, 1], str(tmp_path))
+
+    report = (tmp_path / "results.md").read_text()
+    lines = report.splitlines()
+    final_maze = next(line for line in lines if line.startswith("| maze | 10000 |"))
+    # SAC has no cell: marked missing, and so is the MOORL - SAC difference; MOORL - symmetric is 85 - 95
+    assert final_maze.split(" | ")[2:] == ["missing", "95.0 ± 5.0", "85.0 ± 5.0", "-10.0 ± 7.1", "missing |"]
+    assert "| hopper | 10000 | missing | missing | missing | missing | missing |" in report
+    # The per-(task, method) table gives the first evaluation and the final Q, a single seed marked as such
+    assert "| maze | MOORL (K = 4) | 2 | 35.0 ± 5.0 | 85.0 ± 5.0 | 60.0 ± 5.0 | 8.5 ± 0.5 |" in report
+    assert "| maze | MOORL on symmetric batches | 1 | 70.0 (1/2 seeds) |" in report
+    assert "Cells done: 5." in report
+    for figure in ("curves.png", "ablation_k.png", "q_values.png", "investigation.png"):
+        assert (tmp_path / figure).stat().st_size > 0
+
+
+def test_report_without_investigation_cells_writes_no_investigation_figure(tmp_path: Any) -> None:
+    tasks = {"maze": SimpleNamespace(timesteps=10_000)}
+    cells = [_cell("maze", "moorl", 0, [30.0, 80.0], [2.0, 8.0])]
+    write_report(cells, tasks, ["sac", "symmetric", "moorl"], "maze", ["moorl"], [0, 1, 2], str(tmp_path))
+    assert (tmp_path / "curves.png").exists()
+    assert not (tmp_path / "investigation.png").exists()
