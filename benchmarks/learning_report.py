@@ -227,12 +227,12 @@ def _plot(
     plt.close(fig)
 
     # Investigation variants (issue #6: why MOORL lags where it does), beside the main methods of their task
-    variants = {
-        task: [m for m in LABELS if m not in main_methods and (task != ablation_task or m not in ablation_methods)]
-        for task in tasks
-    }
-    variants = {task: [m for m in methods if by_key.get((task, m))] for task, methods in variants.items()}
-    investigated = [task for task, methods in variants.items() if methods]
+    def is_variant(task: str, method: str) -> bool:
+        in_ablation = task == ablation_task and method in ablation_methods
+        return method not in main_methods and not in_ablation and bool(by_key.get((task, method)))
+
+    variants = {task: [m for m in LABELS if is_variant(task, m)] for task in tasks}
+    investigated = [task for task in tasks if variants[task]]
     if investigated:
         fig, axes = plt.subplots(len(investigated), 2, figsize=(10, 3.6 * len(investigated)), squeeze=False)
         for (score_ax, q_ax), task in zip(axes, investigated, strict=True):
