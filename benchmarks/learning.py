@@ -75,6 +75,9 @@ METHODS: dict[str, dict[str, Any]] = {
     "moorl-symmetric": dict(sampling_mode="symmetric"),  # meta-update on mixed batches: isolates the meta-update
     "moorl-adam": dict(meta_optimizer="adam"),  # the paper's literal form: Adam on the pseudo-gradient, lr 3e-4 -> 0
     "moorl-meta-target": dict(target_update_source="meta"),
+    # constant Reptile step at the mean of the default 1 -> 0 anneal: the same total meta step, none of it withheld
+    # until the end (isolates the anneal from the meta-update itself)
+    "moorl-const-meta": dict(meta_learning_rate=0.5),
 }
 MAIN_METHODS = ("sac", "symmetric", "moorl")
 ABLATION_TASK = "hopper-medium"

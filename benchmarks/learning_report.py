@@ -17,6 +17,7 @@ LABELS = {
     "moorl-symmetric": "MOORL on symmetric batches",
     "moorl-adam": "MOORL, Adam meta-optimizer (lr 3e-4 -> 0)",
     "moorl-meta-target": "MOORL, target tracks the meta critic",
+    "moorl-const-meta": "MOORL, constant meta step 0.5 (no anneal)",
 }
 
 
