@@ -13,9 +13,11 @@ sessions and machines.
     python benchmarks/learning.py report              # table (markdown) and curves (PNG) from the finished cells
     python benchmarks/learning.py list                # which cells are done / missing
 
-Methods (one class, three settings, same gradient budget: 4 SAC gradient steps per environment step):
-``sac`` (online only, ``meta_update=False``), ``symmetric`` (half offline, half online batches, no meta-update),
-``moorl`` (paper defaults, K = 4), and ``moorl-k2`` / ``moorl-k6`` for the inner-step ablation.
+Methods (one class, four settings, same gradient budget: 4 SAC gradient steps per environment step):
+``sac`` (online only, ``meta_update=False``), ``symmetric`` (every batch half offline, half online, no
+meta-update), ``moorl`` (paper defaults, K = 4, the meta step annealed over the cell's own 30K steps),
+``moorl-paper-horizon`` (the same, annealed over the paper's 300K-step run: ``meta_horizon=300_000``), and
+``moorl-k2`` / ``moorl-k6`` for the inner-step ablation.
 """
 
 import argparse
@@ -68,6 +70,8 @@ METHODS: dict[str, dict[str, Any]] = {
     "sac": dict(meta_update=False, offline=False),
     "symmetric": dict(meta_update=False, sampling_mode="symmetric"),
     "moorl": dict(),
+    # The paper anneals the meta step over its 300K-step run: in a 30K cell the step stays in [0.9, 1] (issue #14)
+    "moorl-paper-horizon": dict(meta_horizon=300_000),
     "moorl-k2": dict(inner_steps=2),
     "moorl-k6": dict(inner_steps=6),
     # Investigation of where MOORL loses to symmetric sampling (not in the default grid)
@@ -78,8 +82,13 @@ METHODS: dict[str, dict[str, Any]] = {
     # constant Reptile step at the mean of the default 1 -> 0 anneal: the same total meta step, none of it withheld
     # until the end (isolates the anneal from the meta-update itself)
     "moorl-const-meta": dict(meta_learning_rate=0.5),
+    # Issue #14: before the fix, "symmetric" drew each iteration's offline half, then its online half, so with K = 4
+    # the inner steps saw 2 pure offline batches, then 2 pure online ones. Those cells were renamed to these methods,
+    # whose code path is bit-identical to the old one (checked on the same seed).
+    "offline-then-online": dict(meta_update=False, sampling_mode="offline_then_online"),
+    "moorl-offline-then-online": dict(sampling_mode="offline_then_online"),
 }
-MAIN_METHODS = ("sac", "symmetric", "moorl")
+MAIN_METHODS = ("sac", "symmetric", "moorl", "moorl-paper-horizon")
 ABLATION_TASK = "hopper-medium"
 ABLATION_METHODS = ("moorl-k2", "moorl", "moorl-k6")
 SEEDS = (0, 1, 2)

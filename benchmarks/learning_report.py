@@ -11,6 +11,7 @@ LABELS = {
     "sac": "SAC (online only)",
     "symmetric": "SAC + symmetric sampling",
     "moorl": "MOORL (K = 4)",
+    "moorl-paper-horizon": "MOORL, meta step annealed over 300K (paper horizon)",
     "moorl-k2": "MOORL K = 2",
     "moorl-k6": "MOORL K = 6",
     "alternate": "SAC, one buffer per iteration (no meta-update)",
@@ -18,7 +19,17 @@ LABELS = {
     "moorl-adam": "MOORL, Adam meta-optimizer (lr 3e-4 -> 0)",
     "moorl-meta-target": "MOORL, target tracks the meta critic",
     "moorl-const-meta": "MOORL, constant meta step 0.5 (no anneal)",
+    # Issue #14: what "symmetric" measured before it mixed every batch (2 pure offline, then 2 pure online batches)
+    "offline-then-online": "SAC, 2 offline then 2 online batches per iteration",
+    "moorl-offline-then-online": "MOORL, 2 offline then 2 online batches per iteration",
 }
+
+# The differences of the main tables: (method, baseline, column title), shown where both methods are in the grid
+COMPARISONS = (
+    ("moorl", "symmetric", "MOORL - symmetric"),
+    ("moorl-paper-horizon", "symmetric", "MOORL (paper horizon) - symmetric"),
+    ("moorl", "sac", "MOORL - SAC"),
+)
 
 
 # One colour per method in every figure
@@ -83,6 +94,9 @@ def write_report(
             float(np.mean(cell["normalized_score"])) for cell in by_key.get((task, method), []) if cell["normalized_score"]
         ]
 
+    comparisons = [(first, second, title) for first, second, title in COMPARISONS if {first, second} <= set(main_methods)]
+    comparison_titles = "".join(f" {title} |" for _, _, title in comparisons)
+    comparison_rule = " --- |" * len(comparisons)
     lines = [
         "# Learning benchmark: MOORL against SAC and symmetric sampling",
         "",
@@ -93,8 +107,8 @@ def write_report(
         "",
         "## Final score (last evaluation)",
         "",
-        "| task | steps | " + " | ".join(LABELS[m] for m in main_methods) + " | MOORL - symmetric | MOORL - SAC |",
-        "| --- | --- | " + " | ".join("---" for _ in main_methods) + " | --- | --- |",
+        "| task | steps | " + " | ".join(LABELS[m] for m in main_methods) + " |" + comparison_titles,
+        "| --- | --- | " + " | ".join("---" for _ in main_methods) + " |" + comparison_rule,
     ]
 
     def difference(task: str, first: str, second: str, scores: Any) -> str:
@@ -108,8 +122,8 @@ def write_report(
 
     def score_row(first_cells: str, task_name: str, scores: Any) -> str:
         row = [_format(scores(task_name, m), n_seeds) for m in main_methods]
-        comparisons = [difference(task_name, "moorl", baseline, scores) for baseline in ("symmetric", "sac")]
-        return f"| {first_cells} | " + " | ".join(row + comparisons) + " |"
+        differences = [difference(task_name, first, second, scores) for first, second, _ in comparisons]
+        return f"| {first_cells} | " + " | ".join(row + differences) + " |"
 
     for task_name, task in tasks.items():
         lines.append(score_row(f"{task_name} | {task.timesteps}", task_name, final))
@@ -117,8 +131,8 @@ def write_report(
         "",
         "## Average score over all evaluations (area under the learning curve)",
         "",
-        "| task | " + " | ".join(LABELS[m] for m in main_methods) + " | MOORL - symmetric | MOORL - SAC |",
-        "| --- | " + " | ".join("---" for _ in main_methods) + " | --- | --- |",
+        "| task | " + " | ".join(LABELS[m] for m in main_methods) + " |" + comparison_titles,
+        "| --- | " + " | ".join("---" for _ in main_methods) + " |" + comparison_rule,
     ]
     for task_name in tasks:
         lines.append(score_row(task_name, task_name, average))

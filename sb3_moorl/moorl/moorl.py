@@ -1,5 +1,6 @@
 import io
 import pathlib
+import warnings
 from typing import Any, ClassVar, Literal, TypeVar
 
 import numpy as np
@@ -24,13 +25,14 @@ from sb3_moorl.moorl.updates import (
     soft_update,
     squashed_gaussian_sample,
 )
-from sb3_moorl.offline import OfflineBuffer, concat_samples, load_minari_dataset, split_samples
+from sb3_moorl.offline import OfflineBuffer, interleave_samples, load_minari_dataset, split_samples
 from sb3_moorl.offline.batches import Samples
 from sb3_moorl.offline.loading import check_action_space, check_observation_space, dataset_id_of
 
 SelfMOORL = TypeVar("SelfMOORL", bound="MOORL")
 
-SamplingMode = Literal["pick_buffer", "symmetric"]
+SamplingMode = Literal["pick_buffer", "symmetric", "offline_then_online"]
+SAMPLING_MODES = ("pick_buffer", "symmetric", "offline_then_online")
 TargetUpdateSource = Literal["inner", "meta"]
 
 
@@ -55,7 +57,10 @@ class MOORL(OffPolicyAlgorithm):
 
     - Meta step: the default is Reptile's own interpolation ``meta += eps * (adapted - meta)`` (SGD on the
       pseudo-gradient) with ``eps`` annealed linearly from 1 to 0 over training, as Reptile's reference scripts
-      do. The paper's literal form, the pseudo-gradient fed to Adam, is
+      do. "Over training" is ``meta_horizon`` environment steps, by default the first ``learn()`` call's total,
+      and the anneal follows ``num_timesteps`` across chunked ``learn()`` calls and ``load()`` (issue #14); the
+      paper anneals over its 300K-step run, so ``meta_horizon=300_000`` is its regime at any budget. The paper's
+      literal form, the pseudo-gradient fed to Adam, is
       ``meta_optimizer_class=th.optim.Adam, meta_learning_rate=LinearSchedule(3e-4, 0, 1)``: Adam normalises the
       pseudo-gradient, so its learning rate rather than K sets how far the meta weights move, and at 3e-4 they move
       about K times slower than plain SAC's (measured in issue #2: -1260 vs -121 return on Pendulum at 2K steps).
@@ -68,7 +73,8 @@ class MOORL(OffPolicyAlgorithm):
 
     Ablations with the same code and speed: ``meta_update=False`` (the adapted weights replace the meta ones:
     plain SAC with K gradient steps per iteration) and ``sampling_mode="symmetric"`` (every batch half offline,
-    half online, as RLPD). "SAC online only" is ``offline_dataset=None, meta_update=False``.
+    half online, as RLPD; with ``meta_update=False`` it is "SAC with symmetric sampling"). "SAC online only" is
+    ``offline_dataset=None, meta_update=False``.
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy)
     :param env: The environment to learn from (if registered in Gym, can be str). May be None when
@@ -112,15 +118,25 @@ class MOORL(OffPolicyAlgorithm):
     :param inner_steps: K, the number of SAC gradient steps of the inner-loop adaptation (paper: 4)
     :param meta_update: Make the Reptile meta-update. False: the adapted weights become the meta weights
         (plain SAC updates on the picked buffer, an ablation)
-    :param meta_learning_rate: step size of the meta optimizer, a float or a schedule of the progress remaining
-        (1 -> 0). Default: annealed linearly from 1 to 0 over training (Reptile)
+    :param meta_learning_rate: step size of the meta optimizer, a float or a schedule of the meta progress
+        remaining, ``1 - num_timesteps / meta_horizon`` (1 -> 0, clipped at 0). Default: annealed linearly from 1
+        to 0 over ``meta_horizon`` steps (Reptile)
+    :param meta_horizon: number of environment steps the ``meta_learning_rate`` schedule spans. None: the
+        ``total_timesteps`` of the first ``learn()`` call (re-set by a ``learn()`` with ``reset_num_timesteps=True``),
+        saved with the model. Chunked ``learn(N, reset_num_timesteps=False)`` calls follow one schedule; state it
+        when the run is longer than its first ``learn()`` (e.g. 300_000, the paper's run, in a 30K-step budget).
+        Past the horizon the step stays at the schedule's final value (0 by default: a warning says so). The inner
+        optimizers' ``learning_rate`` schedule keeps SB3's meaning (the progress of the current ``learn()``)
     :param meta_optimizer_class: optimizer that receives the pseudo-gradient ``meta - adapted``: ``th.optim.SGD``
         (Reptile's interpolation, the default) or ``th.optim.Adam`` (the paper's form)
     :param meta_optimizer_kwargs: extra arguments of the meta optimizer (excluding the learning rate)
     :param sampling_mode: "pick_buffer": each meta-iteration trains on one buffer, picked at random (MOORL);
-        "symmetric": each batch mixes both buffers (``offline_ratio`` of it offline, as RLPD's 50/50)
+        "symmetric": every batch mixes both buffers, ``round(offline_ratio * batch_size)`` of it offline (RLPD's
+        50/50); "offline_then_online": each meta-iteration's ``inner_steps * batch_size`` samples are
+        ``offline_ratio`` offline then the rest online, in that order, cut into the K batches (with K = 4 and
+        0.5: 2 pure offline batches, then 2 pure online ones; what "symmetric" did before issue #14)
     :param offline_ratio: chance of picking the offline buffer ("pick_buffer"), or the offline share of every
-        batch ("symmetric")
+        batch ("symmetric") or of every meta-iteration ("offline_then_online")
     :param clipped_double_q: target is the minimum over critics (SAC; the paper's default); False: their mean
         (the paper's AntMaze setting)
     :param entropy_backup: subtract the entropy term in the critic's target (SAC; the paper's default);
@@ -182,6 +198,7 @@ class MOORL(OffPolicyAlgorithm):
         inner_steps: int = 4,
         meta_update: bool = True,
         meta_learning_rate: float | Schedule | None = None,
+        meta_horizon: int | None = None,
         meta_optimizer_class: type[th.optim.Optimizer] = th.optim.SGD,
         meta_optimizer_kwargs: dict[str, Any] | None = None,
         sampling_mode: SamplingMode = "pick_buffer",
@@ -249,6 +266,10 @@ class MOORL(OffPolicyAlgorithm):
         self.meta_update = meta_update
         # Reptile's schedule: the meta step size goes linearly from 1 to 0 with the fraction of training done
         self.meta_learning_rate = LinearSchedule(1.0, 0.0, 1.0) if meta_learning_rate is None else meta_learning_rate
+        self.meta_horizon = meta_horizon
+        # The total of the run's first learn() call, the horizon when meta_horizon is None (issue #14)
+        self._first_learn_total: int | None = None
+        self._in_learn = False
         self.meta_optimizer_class = meta_optimizer_class
         self.meta_optimizer_kwargs = {} if meta_optimizer_kwargs is None else meta_optimizer_kwargs
         self.meta_optimizer: th.optim.Optimizer | None = None
@@ -272,8 +293,10 @@ class MOORL(OffPolicyAlgorithm):
     def _check_arguments(self) -> None:
         if self.inner_steps < 1:
             raise ValueError(f"inner_steps must be at least 1, got {self.inner_steps}.")
-        if self.sampling_mode not in ("pick_buffer", "symmetric"):
-            raise ValueError(f"sampling_mode must be 'pick_buffer' or 'symmetric', got {self.sampling_mode!r}.")
+        if self.sampling_mode not in SAMPLING_MODES:
+            raise ValueError(f"sampling_mode must be one of {SAMPLING_MODES}, got {self.sampling_mode!r}.")
+        if self.meta_horizon is not None and self.meta_horizon < 1:
+            raise ValueError(f"meta_horizon must be a positive number of environment steps or None, got {self.meta_horizon}.")
         if self.target_update_source not in ("inner", "meta"):
             raise ValueError(f"target_update_source must be 'inner' or 'meta', got {self.target_update_source!r}.")
         if not 0.0 <= self.offline_ratio <= 1.0:
@@ -396,27 +419,49 @@ class MOORL(OffPolicyAlgorithm):
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
         self._setup_offline_buffer()
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        total_timesteps, callback = super()._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        if reset_num_timesteps or self._first_learn_total is None:
+            # A new run: its first learn() call sets the default horizon; later chunks (reset_num_timesteps=False) keep it
+            self._first_learn_total = total_timesteps
+        return total_timesteps, callback
 
     # ---------------------------------------------------------------- training
 
     def _sample(self, n_samples: int, offline: bool) -> Samples:
-        """``n_samples`` transitions from one buffer, or mixed from both in "symmetric" mode."""
+        """``n_samples`` transitions from one buffer (``offline``: the offline one)."""
         assert self.replay_buffer is not None
-        if self.offline_buffer is None:
-            return self.replay_buffer.sample(n_samples, env=self._vec_normalize_env)
-        if self.sampling_mode == "symmetric":
-            n_offline = round(n_samples * self.offline_ratio)
-            offline_samples = self.offline_buffer.sample(n_offline, env=self._vec_normalize_env)
-            online_samples = self.replay_buffer.sample(n_samples - n_offline, env=self._vec_normalize_env)
-            return concat_samples(offline_samples, online_samples)
-        if offline:
+        if offline and self.offline_buffer is not None:
             return self.offline_buffer.sample(n_samples, env=self._vec_normalize_env)
         return self.replay_buffer.sample(n_samples, env=self._vec_normalize_env)
 
+    def _sample_mixed(self, n_batches: int, n_offline: int, n_online: int) -> Samples:
+        """``n_batches`` batches of ``n_offline`` offline then ``n_online`` online samples, in one draw per buffer."""
+        if n_offline == 0 or n_online == 0:
+            return self._sample(n_batches * (n_offline + n_online), offline=n_offline > 0)
+        offline_samples = self._sample(n_batches * n_offline, offline=True)
+        online_samples = self._sample(n_batches * n_online, offline=False)
+        return interleave_samples(offline_samples, online_samples, n_batches)
+
+    def _offline_share(self, batch_size: int) -> float:
+        """The offline share of every batch ("symmetric") or meta-iteration ("offline_then_online"), as rounded."""
+        if self.sampling_mode == "symmetric":
+            return round(batch_size * self.offline_ratio) / batch_size
+        n_samples = self.inner_steps * batch_size
+        return round(n_samples * self.offline_ratio) / n_samples
+
     def _sample_batches(self, n_batches: int, batch_size: int, offline: bool) -> list[Samples]:
-        # One draw for all K inner batches: one host-to-device copy instead of K
-        samples = self._sample(n_batches * batch_size, offline)
+        # One draw per buffer for all K inner batches: one host-to-device copy instead of K
+        if self.offline_buffer is None or self.sampling_mode == "pick_buffer":
+            samples = self._sample(n_batches * batch_size, offline)
+        elif self.sampling_mode == "symmetric":
+            # Every batch mixes both buffers (issue #14: not K/2 pure batches of each)
+            n_offline = round(batch_size * self.offline_ratio)
+            samples = self._sample_mixed(n_batches, n_offline, batch_size - n_offline)
+        else:  # "offline_then_online": the iteration's offline share first, then its online share
+            n_offline = round(n_batches * batch_size * self.offline_ratio)
+            samples = self._sample_mixed(1, n_offline, n_batches * batch_size - n_offline)
         if self.reward_scale != 1.0 or self.reward_shift != 0.0:
             samples = samples._replace(rewards=self.reward_scale * samples.rewards + self.reward_shift)
         return split_samples(samples, n_batches)
@@ -496,9 +541,45 @@ class MOORL(OffPolicyAlgorithm):
         if self.batch_norm_stats:
             soft_update(self.batch_norm_stats_target, self.batch_norm_stats, 1.0)
 
+    @property
+    def meta_step_horizon(self) -> int | None:
+        """The horizon of the meta step's schedule: ``meta_horizon``, else the first ``learn()``'s total (None before)."""
+        return self.meta_horizon if self.meta_horizon is not None else self._first_learn_total
+
+    def _meta_progress_remaining(self) -> float:
+        """
+        Progress remaining of the meta step's schedule: ``1 - num_timesteps / horizon``, in [0, 1] (issue #14).
+
+        It follows ``num_timesteps`` over the horizon (``meta_horizon``, or the first ``learn()``'s total), not the
+        current ``learn()`` call as SB3's ``_current_progress_remaining`` does. Before any ``learn()`` it is 1.
+        """
+        horizon = self.meta_step_horizon
+        if horizon is None:
+            return 1.0
+        return min(max(1.0 - float(self.num_timesteps) / float(horizon), 0.0), 1.0)
+
+    def _warn_if_meta_step_is_zero(self, meta_lr: float) -> None:
+        # The last train() of the horizon runs at the anneal's end value, 0 by default: that is the schedule. Warn
+        # where a zero step would go unnoticed: train() outside learn(), or learning past the horizon.
+        if not self.meta_update or meta_lr != 0.0:
+            return
+        horizon = self.meta_step_horizon
+        if self._in_learn and horizon is not None and self.num_timesteps <= horizon:
+            return
+        warnings.warn(
+            f"MOORL's meta step size is 0 (num_timesteps={self.num_timesteps}, meta step horizon={horizon}): "
+            "train() leaves the actor and critic unchanged. To train on, set a longer horizon "
+            "(`model.meta_horizon = <total environment steps of the run>`) or a constant `meta_learning_rate`.",
+            stacklevel=3,
+        )
+
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
-        Run ``gradient_steps`` meta-iterations, each ``inner_steps`` SAC steps on one buffer and one meta-update.
+        Run ``gradient_steps`` meta-iterations, each ``inner_steps`` SAC steps and one meta-update.
+
+        The meta step size is ``meta_learning_rate`` at the meta progress ``1 - num_timesteps / horizon``, also when
+        ``train()`` is called outside ``learn()`` (the step of the model's current ``num_timesteps``; 1 before any
+        ``learn()``). Where that step is 0, the meta weights do not move, and a warning says so.
 
         :param gradient_steps: number of meta-iterations
         :param batch_size: batch size of each inner SAC step
@@ -509,8 +590,9 @@ class MOORL(OffPolicyAlgorithm):
         if self.ent_coef_optimizer is not None:
             inner_optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(inner_optimizers)
-        meta_lr = self.meta_lr_schedule(self._current_progress_remaining)
+        meta_lr = self.meta_lr_schedule(self._meta_progress_remaining())
         update_learning_rate(self.meta_optimizer, meta_lr)
+        self._warn_if_meta_step_is_zero(meta_lr)
 
         zero = th.zeros((), device=self.device)
         stats = {name: zero.clone() for name in ("critic_loss", "actor_loss", "ent_coef", "ent_coef_loss", "q_value")}
@@ -548,7 +630,10 @@ class MOORL(OffPolicyAlgorithm):
         self.logger.record("train/meta_lr", meta_lr)
         if self.offline_buffer is not None:
             # Share of the data that came from the offline buffer in this call
-            share = self.offline_ratio if self.sampling_mode == "symmetric" else n_offline_iterations / max(gradient_steps, 1)
+            if self.sampling_mode == "pick_buffer":
+                share = n_offline_iterations / max(gradient_steps, 1)
+            else:
+                share = self._offline_share(batch_size)
             self.logger.record("train/offline_share", share)
 
     def learn(
@@ -560,14 +645,18 @@ class MOORL(OffPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfMOORL:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
+        self._in_learn = True
+        try:
+            return super().learn(
+                total_timesteps=total_timesteps,
+                callback=callback,
+                log_interval=log_interval,
+                tb_log_name=tb_log_name,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
+        finally:
+            self._in_learn = False
 
     # ------------------------------------------------------------ save / load
 
@@ -612,6 +701,7 @@ class MOORL(OffPolicyAlgorithm):
             "_target_source_params",
             "batch_norm_stats",
             "batch_norm_stats_target",
+            "_in_learn",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

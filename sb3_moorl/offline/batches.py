@@ -1,4 +1,4 @@
-"""Small helpers on SB3 replay samples: apply a function to every tensor, split, concatenate."""
+"""Small helpers on SB3 replay samples: apply a function to every tensor, split, concatenate, interleave."""
 
 from collections.abc import Callable
 from typing import Any
@@ -66,4 +66,45 @@ def concat_samples(first: Samples, second: Samples) -> Samples:
         dones=th.cat((first.dones, second.dones.to(first.dones.dtype))),
         rewards=th.cat((first.rewards, second.rewards.to(first.rewards.dtype))),
         discounts=None if first.discounts is None or second.discounts is None else th.cat((first.discounts, second.discounts)),
+    )
+
+
+def _interleave(first: th.Tensor, second: th.Tensor, n_batches: int) -> th.Tensor:
+    second = second.to(first.dtype)
+    blocks = (first.reshape(n_batches, -1, *first.shape[1:]), second.reshape(n_batches, -1, *second.shape[1:]))
+    return th.cat(blocks, dim=1).reshape(-1, *first.shape[1:])
+
+
+def interleave_samples(first: Samples, second: Samples, n_batches: int) -> Samples:
+    """
+    Merge two batches into ``n_batches`` consecutive batches that each hold a share of both (issue #14).
+
+    With ``first`` of ``n_batches * a`` samples and ``second`` of ``n_batches * b``, batch ``k`` of the result
+    (rows ``k * (a + b)`` to ``(k + 1) * (a + b)``, as ``split_samples`` cuts them) is ``a`` samples of ``first``
+    followed by ``b`` of ``second``. One copy, as ``concat_samples``; the second batch is cast to the first's dtypes.
+    """
+    if (first.discounts is None) != (second.discounts is None):
+        raise ValueError("Cannot mix n-step samples (with discounts) and one-step samples in one batch.")
+    if first.actions.shape[0] % n_batches or second.actions.shape[0] % n_batches:
+        raise ValueError(
+            f"Cannot interleave {first.actions.shape[0]} and {second.actions.shape[0]} samples into {n_batches} batches."
+        )
+
+    def merge(a: TensorOrDict, b: TensorOrDict) -> TensorOrDict:
+        if isinstance(a, dict):
+            assert isinstance(b, dict)
+            return {key: _interleave(a[key], b[key], n_batches) for key in a}
+        assert isinstance(b, th.Tensor)
+        return _interleave(a, b, n_batches)
+
+    replace: Any = first._replace
+    return replace(
+        observations=merge(first.observations, second.observations),
+        actions=_interleave(first.actions, second.actions, n_batches),
+        next_observations=merge(first.next_observations, second.next_observations),
+        dones=_interleave(first.dones, second.dones, n_batches),
+        rewards=_interleave(first.rewards, second.rewards, n_batches),
+        discounts=None
+        if first.discounts is None or second.discounts is None
+        else _interleave(first.discounts, second.discounts, n_batches),
     )

@@ -1,0 +1,140 @@
+"""The meta step's schedule follows the run's horizon, across chunked learn() calls and load() (issue #14)."""
+
+import warnings
+
+import pytest
+import torch as th
+
+from sb3_moorl import MOORL
+
+SMALL = dict(batch_size=8, learning_starts=10, policy_kwargs=dict(net_arch=[16]), seed=0)
+N = 30
+
+
+MetaSteps = dict[int, list[tuple[int, float]]]
+
+
+@pytest.fixture
+def meta_steps(monkeypatch: pytest.MonkeyPatch) -> MetaSteps:
+    """``(num_timesteps, meta step size)`` of every ``train()`` call, per model (``id(model)``).
+
+    The class is patched, not the instances: an instance attribute would be pickled into the saved model.
+    """
+    steps: MetaSteps = {}
+    train = MOORL.train
+
+    def recording_train(self: MOORL, gradient_steps: int, batch_size: int = 256) -> None:
+        train(self, gradient_steps, batch_size)
+        assert self.meta_optimizer is not None
+        steps.setdefault(id(self), []).append((self.num_timesteps, self.meta_optimizer.param_groups[0]["lr"]))
+
+    monkeypatch.setattr(MOORL, "train", recording_train)
+    return steps
+
+
+def _model(dataset, **kwargs) -> MOORL:
+    return MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=dataset, **{**SMALL, **kwargs})
+
+
+def test_one_learn_call_anneals_as_sb3_progress(pendulum_dataset, monkeypatch):
+    """With one learn() call (the grid's cells) the schedule is SB3's progress of that call, step for step."""
+    model = _model(pendulum_dataset)
+    steps, expected = [], []
+    train = MOORL.train
+
+    def checking_train(self: MOORL, gradient_steps: int, batch_size: int = 256) -> None:
+        expected.append((self.num_timesteps, self.meta_lr_schedule(self._current_progress_remaining)))
+        train(self, gradient_steps, batch_size)
+        assert self.meta_optimizer is not None
+        steps.append((self.num_timesteps, self.meta_optimizer.param_groups[0]["lr"]))
+
+    monkeypatch.setattr(MOORL, "train", checking_train)
+    model.learn(N)
+    assert steps == expected and len(steps) == N - 10
+    assert steps[0][1] == pytest.approx(1 - 11 / N) and steps[-1] == (N, 0.0)
+
+
+def test_chunked_learn_follows_one_schedule(pendulum_dataset, meta_steps):
+    whole = _model(pendulum_dataset, meta_horizon=3 * N)
+    whole.learn(3 * N)
+    whole_steps = meta_steps[id(whole)]
+
+    chunked = _model(pendulum_dataset, meta_horizon=3 * N)
+    chunked.learn(N)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no zero-step warning: the run is inside its horizon
+        chunked.learn(N, reset_num_timesteps=False)
+        chunked.learn(N, reset_num_timesteps=False)
+    assert chunked.num_timesteps == 3 * N
+    assert meta_steps[id(chunked)] == whole_steps
+    assert whole_steps[-1] == (3 * N, 0.0) and min(step for _, step in whole_steps[:-1]) > 0.0
+
+
+def test_save_load_keeps_the_schedule(pendulum_dataset, tmp_path, meta_steps):
+    whole = _model(pendulum_dataset)
+    whole.learn(3 * N)
+
+    # The horizon is not stated: the first learn()'s total is, and it is saved with the model
+    first = _model(pendulum_dataset)
+    # a callback stops the run after N steps (SB3 then skips that step's train(), so N is missing below)
+    first.learn(3 * N, callback=lambda _locals, _globals: first.num_timesteps < N)
+    assert first.num_timesteps == N
+    first.save(tmp_path / "half")
+    loaded = MOORL.load(tmp_path / "half", env=first.get_env(), offline_dataset=pendulum_dataset)
+    assert loaded.meta_step_horizon == 3 * N
+    loaded.learn(2 * N, reset_num_timesteps=False)
+    assert meta_steps[id(first)] + meta_steps[id(loaded)] == [(t, step) for t, step in meta_steps[id(whole)] if t != N]
+
+
+def test_paper_horizon_in_a_short_run(pendulum_dataset, meta_steps):
+    model = _model(pendulum_dataset, meta_horizon=10 * N)
+    model.learn(N)
+    steps = meta_steps[id(model)]
+    # the anneal over 10 x the budget: the step stays in [0.9, 1]
+    assert min(step for _, step in steps) >= 0.9 - 1e-9 and steps[0][1] < 1.0
+
+
+def test_new_run_sets_a_new_horizon(pendulum_dataset):
+    model = _model(pendulum_dataset)
+    model.learn(N)
+    assert model.meta_step_horizon == N
+    model.learn(2 * N)  # reset_num_timesteps=True: a new run
+    assert model.meta_step_horizon == 2 * N
+
+
+def _meta_weights(model: MOORL) -> list[th.Tensor]:
+    return [param.detach().clone() for param in model.policy.meta_parameters()]
+
+
+def test_train_after_learn_warns_when_the_step_is_zero(pendulum_dataset):
+    model = _model(pendulum_dataset)
+    model.learn(N)
+    before = _meta_weights(model)
+    with pytest.warns(UserWarning, match="meta step size is 0"):
+        model.train(gradient_steps=1, batch_size=8)
+    assert all(th.equal(a, b) for a, b in zip(before, _meta_weights(model), strict=True))
+
+    # a longer horizon: train() outside learn() takes the step of the current num_timesteps, 1 - N / (10 N)
+    model.meta_horizon = 10 * N
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.train(gradient_steps=1, batch_size=8)
+    assert model.meta_optimizer is not None and model.meta_optimizer.param_groups[0]["lr"] == pytest.approx(0.9)
+    assert any(not th.equal(a, b) for a, b in zip(before, _meta_weights(model), strict=True))
+
+
+def test_learning_past_the_horizon_warns(pendulum_dataset):
+    model = _model(pendulum_dataset)
+    model.learn(N)
+    with pytest.warns(UserWarning, match="meta step size is 0"):
+        model.learn(N, reset_num_timesteps=False)
+
+
+def test_train_before_learn_takes_a_full_step(pendulum_dataset):
+    model = _model(pendulum_dataset, learning_starts=0)
+    assert model.meta_step_horizon is None and model._meta_progress_remaining() == 1.0
+
+
+def test_bad_horizon():
+    with pytest.raises(ValueError, match="meta_horizon"):
+        MOORL("MlpPolicy", "Pendulum-v1", meta_horizon=0)

@@ -1,0 +1,135 @@
+"""
+What each inner batch holds, in every sampling mode (issue #14).
+
+The offline dataset's observations are negative in their first coordinate, the online environment's
+(``CounterEnv``: the episode index) never are, so every row of a batch names its source.
+"""
+
+import pytest
+import torch as th
+from conftest import CounterEnv
+
+from sb3_moorl import MOORL
+from sb3_moorl.offline import interleave_samples, split_samples
+from sb3_moorl.offline.batches import Samples
+
+
+@pytest.fixture
+def marked_dataset(make_dataset, counter_episodes):
+    """The counter episodes with their first observation coordinate moved below zero: -1 - episode."""
+    episodes = []
+    for episode in counter_episodes:
+        observations = episode["observations"].copy()
+        observations[:, 0] = -1.0 - observations[:, 0]
+        episodes.append({**episode, "observations": observations})
+    env = CounterEnv()
+    return make_dataset("test/counter/marked-v0", episodes, env.observation_space, env.action_space)
+
+
+def _record_inner_batches(model: MOORL) -> list[th.Tensor]:
+    """Make ``model`` record, for every inner gradient step, which rows of its batch are offline (True)."""
+    recorded: list[th.Tensor] = []
+    inner_step = model._inner_step
+
+    def recording_inner_step(batch: Samples, stats: dict[str, th.Tensor]) -> None:
+        assert isinstance(batch.observations, th.Tensor)
+        offline = batch.observations[:, 0] < 0
+        # next observations come from the same transition, so from the same source
+        assert th.equal(offline, batch.next_observations[:, 0] < 0)  # type: ignore[index]
+        recorded.append(offline)
+        inner_step(batch, stats)
+
+    model._inner_step = recording_inner_step  # type: ignore[method-assign]
+    return recorded
+
+
+def _trained_model(dataset, batch_size: int, inner_steps: int, gradient_steps: int, **kwargs) -> tuple[MOORL, list[th.Tensor]]:
+    model = MOORL(
+        "MlpPolicy",
+        CounterEnv(),
+        offline_dataset=dataset,
+        batch_size=batch_size,
+        inner_steps=inner_steps,
+        learning_starts=30,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+        meta_learning_rate=0.5,
+        **kwargs,
+    )
+    model.learn(40)  # fills the online buffer with 40 (non-negative) transitions
+    recorded = _record_inner_batches(model)
+    model.train(gradient_steps=gradient_steps, batch_size=batch_size)
+    assert len(recorded) == gradient_steps * inner_steps
+    return model, recorded
+
+
+@pytest.mark.parametrize("inner_steps", [1, 4])
+@pytest.mark.parametrize(("batch_size", "offline_ratio"), [(16, 0.5), (15, 0.5), (20, 0.25), (10, 0.9)])
+def test_symmetric_mixes_every_batch(marked_dataset, inner_steps, batch_size, offline_ratio):
+    _, recorded = _trained_model(
+        marked_dataset, batch_size, inner_steps, gradient_steps=5, sampling_mode="symmetric", offline_ratio=offline_ratio
+    )
+    n_offline = round(batch_size * offline_ratio)
+    for offline in recorded:
+        assert offline.shape == (batch_size,)
+        assert int(offline.sum()) == n_offline
+
+
+def test_symmetric_offline_share_logged(marked_dataset):
+    model, _ = _trained_model(marked_dataset, 15, 4, gradient_steps=2, sampling_mode="symmetric")
+    assert model.logger.name_to_value["train/offline_share"] == 8 / 15  # round(7.5) = 8 offline rows of 15
+
+
+@pytest.mark.parametrize("offline_ratio", [0.0, 1.0])
+def test_symmetric_with_one_buffer_only(marked_dataset, offline_ratio):
+    _, recorded = _trained_model(
+        marked_dataset, 16, 2, gradient_steps=3, sampling_mode="symmetric", offline_ratio=offline_ratio
+    )
+    for offline in recorded:
+        assert bool(offline.all()) if offline_ratio == 1.0 else not bool(offline.any())
+
+
+@pytest.mark.parametrize("inner_steps", [1, 4])
+def test_pick_buffer_one_source_per_iteration(marked_dataset, inner_steps):
+    _, recorded = _trained_model(marked_dataset, 16, inner_steps, gradient_steps=40)
+    sources = []
+    for iteration in range(40):
+        batches = recorded[iteration * inner_steps : (iteration + 1) * inner_steps]
+        combined = th.cat(batches)
+        # every batch of one meta-iteration is pure, and all K come from the same buffer
+        assert bool(combined.all()) or not bool(combined.any())
+        sources.append(bool(combined[0]))
+    # both buffers are picked over 40 iterations (each with chance 0.5)
+    assert 0 < sum(sources) < 40
+
+
+def test_offline_then_online_order(marked_dataset):
+    _, recorded = _trained_model(marked_dataset, 16, 4, gradient_steps=3, sampling_mode="offline_then_online")
+    for iteration in range(3):
+        batches = recorded[iteration * 4 : (iteration + 1) * 4]
+        # K = 4 and half offline: two pure offline batches, then two pure online ones, every iteration
+        assert [bool(batch.all()) for batch in batches] == [True, True, False, False]
+        assert [bool(batch.any()) for batch in batches] == [True, True, False, False]
+
+
+def test_offline_then_online_split_batch(marked_dataset):
+    # K = 3, half offline: 24 offline samples of 48, so the middle batch is half and half
+    _, recorded = _trained_model(marked_dataset, 16, 3, gradient_steps=2, sampling_mode="offline_then_online")
+    assert [int(batch.sum()) for batch in recorded[:3]] == [16, 8, 0]
+
+
+def test_interleave_samples_layout(marked_dataset):
+    model, _ = _trained_model(marked_dataset, 8, 1, gradient_steps=1)
+    assert model.offline_buffer is not None and model.replay_buffer is not None
+    offline = model.offline_buffer.sample(3 * 2)
+    online = model.replay_buffer.sample(3 * 5)
+    batches = split_samples(interleave_samples(offline, online, 3), 3)
+    for k, batch in enumerate(batches):
+        assert isinstance(batch.observations, th.Tensor)
+        # batch k: offline rows 2k, 2k + 1 then online rows 5k ... 5k + 4, each row with its own fields
+        th.testing.assert_close(batch.observations[:2], offline.observations[2 * k : 2 * k + 2])
+        th.testing.assert_close(batch.observations[2:], online.observations[5 * k : 5 * k + 5].float())
+        th.testing.assert_close(batch.rewards[2:], online.rewards[5 * k : 5 * k + 5].float())
+        th.testing.assert_close(batch.actions[:2], offline.actions[2 * k : 2 * k + 2])
+    with pytest.raises(ValueError, match="Cannot interleave"):
+        interleave_samples(offline, model.replay_buffer.sample(4), 3)
