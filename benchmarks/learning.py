@@ -12,6 +12,7 @@ sessions and machines.
     python benchmarks/learning.py run --tasks hopper-medium --methods moorl --seeds 0
     python benchmarks/learning.py report              # table (markdown) and curves (PNG) from the finished cells
     python benchmarks/learning.py list                # which cells are done / missing
+    python benchmarks/learning.py list --commands | parallel -j 2   # one command per missing cell, any scheduler
 
 Methods (one class, four settings, same gradient budget: 4 SAC gradient steps per environment step):
 ``sac`` (online only, ``meta_update=False``), ``symmetric`` (every batch half offline, half online, no
@@ -24,6 +25,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import time
@@ -264,9 +266,27 @@ def load_cells() -> list[dict[str, Any]]:
     return cells
 
 
-def command_list(_: argparse.Namespace) -> None:
+def cell_command(task: str, method: str, seed: int, store: str) -> str:
+    """The shell command that runs one cell, from the repository root (for any scheduler, issue #17)."""
+    root = os.path.dirname(HERE)
+
+    def relative(path: str) -> str:
+        path = os.path.abspath(path)
+        return os.path.relpath(path, root) if path.startswith(root + os.sep) else path
+
+    arguments = ["--store", relative(store), "--results", relative(RESULTS), "cell", "--task", task, "--method", method]
+    arguments += ["--seed", str(seed)]
+    return "OMP_NUM_THREADS=1 python benchmarks/learning.py " + " ".join(shlex.quote(argument) for argument in arguments)
+
+
+def command_list(args: argparse.Namespace) -> None:
     for cell in default_grid():
-        print(("done    " if os.path.exists(cell_path(*cell)) else "missing ") + cell_name(*cell))
+        done = os.path.exists(cell_path(*cell))
+        if args.commands:
+            if not done:
+                print(cell_command(*cell, store=args.store))
+        else:
+            print(("done    " if done else "missing ") + cell_name(*cell))
 
 
 def command_datasets(args: argparse.Namespace) -> None:
@@ -297,7 +317,13 @@ def main() -> None:
     cell.add_argument("--timesteps", type=int, default=0, help="override the task's budget (smoke runs)")
     cell.add_argument("--eval-freq", type=int, default=0, help="override the task's evaluation frequency")
     sub.add_parser("report", help="rebuild the table and the plots from the finished cells")
-    sub.add_parser("list", help="list done and missing cells")
+    listing = sub.add_parser("list", help="list done and missing cells")
+    listing.add_argument(
+        "--commands",
+        action="store_true",
+        help="print one shell command per missing cell instead (run from the repository root; for a job array, "
+        "GNU parallel or several machines sharing the results folder)",
+    )
     datasets = sub.add_parser("datasets", help="build the local datasets")
     datasets.add_argument("--steps", type=int, default=100_000, help="transitions per locomotion dataset")
     args = parser.parse_args()

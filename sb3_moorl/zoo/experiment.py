@@ -3,13 +3,22 @@
 import os
 from typing import Any
 
+import optuna
 from huggingface_sb3 import EnvironmentName
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import get_latest_run_id
 from stable_baselines3.common.callbacks import EvalCallback
 
+from sb3_moorl.zoo.distributed import (
+    DEFAULT_HEARTBEAT_INTERVAL,
+    create_storage,
+    create_study_safely,
+    is_rdb_url,
+    worker_name,
+)
 from sb3_moorl.zoo.hyperparams import DatasetInfo, constructor_hyperparams
+from sb3_moorl.zoo.utils import patched
 
 RUN_SEPARATOR = "__"
 
@@ -59,7 +68,10 @@ class MOORLExperimentManager(ExperimentManager):
     - the entry's ``env_kwargs`` used for the evaluation environment too (RL Zoo only does so for ``--env-kwargs``);
     - MOORL's own YAML strings turned into objects (``meta_learning_rate: lin_1.0``,
       ``meta_optimizer_class: torch.optim.Adam``);
-    - the dataset and the user's hyperparameter file recorded in the run's ``args.yml``.
+    - the dataset and the user's hyperparameter file recorded in the run's ``args.yml``;
+    - with a database ``--storage``, a study that workers started together can share (issue #17): the storage and
+      the study are created before the trials, with retries, and running trials send heartbeats, so a killed
+      worker's trial is marked failed and run again; each trial records its ``worker`` (``host:pid``).
 
     :param args: RL Zoo's parsed arguments
     :param algo: The algorithm name
@@ -67,6 +79,7 @@ class MOORLExperimentManager(ExperimentManager):
     :param dataset: Metadata of the offline dataset (None: no dataset, or not stored locally)
     :param dataset_id: The offline dataset id, or None
     :param conf_file: The hyperparameter file the entry came from (recorded in ``args.yml``)
+    :param heartbeat_interval: seconds between the heartbeats of a running trial (database storages only)
     :param kwargs: The other arguments of ``ExperimentManager``
     """
 
@@ -79,9 +92,11 @@ class MOORLExperimentManager(ExperimentManager):
         dataset: DatasetInfo | None = None,
         dataset_id: str | None = None,
         conf_file: str | None = None,
+        heartbeat_interval: int = DEFAULT_HEARTBEAT_INTERVAL,
         **kwargs: Any,
     ):
         super().__init__(args, algo, env_id, *positional, **kwargs)
+        self.heartbeat_interval = heartbeat_interval
         self.dataset = dataset
         self.dataset_id = dataset_id
         # Rename the run folders (RL Zoo derives them from the environment's name alone)
@@ -132,3 +147,26 @@ class MOORLExperimentManager(ExperimentManager):
         else:
             eval_callback = EvalCallback(eval_env, **eval_kwargs)
         self.callbacks.append(eval_callback)
+
+    def hyperparameters_optimization(self) -> None:
+        if not is_rdb_url(self.storage):
+            super().hyperparameters_optimization()
+            return
+        assert isinstance(self.storage, str)
+        url = self.storage
+        storage = create_storage(url, heartbeat_interval=self.heartbeat_interval)
+        create_study_safely(storage, self.study_name)
+        create_study = optuna.create_study
+
+        def create_study_on_storage(*args: Any, **kwargs: Any) -> optuna.Study:
+            # RL Zoo's own call, on the storage opened above instead of the URL
+            if kwargs.get("storage") == url:
+                kwargs["storage"] = storage
+            return create_study(*args, **kwargs)
+
+        with patched(optuna, create_study=create_study_on_storage):
+            super().hyperparameters_optimization()
+
+    def objective(self, trial: optuna.Trial) -> float:
+        trial.set_user_attr("worker", worker_name())
+        return super().objective(trial)

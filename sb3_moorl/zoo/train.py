@@ -23,6 +23,7 @@ from typing import Any
 
 from rl_zoo3.utils import StoreDict
 
+from sb3_moorl.zoo.distributed import DEFAULT_HEARTBEAT_INTERVAL
 from sb3_moorl.zoo.experiment import MOORLExperimentManager
 from sb3_moorl.zoo.hyperparams import (
     DatasetInfo,
@@ -52,6 +53,7 @@ class Experiment:
     :param entry_key: The key of the entry used in it
     :param hyperparams: The entry, with ``offline_dataset`` and ``env_kwargs`` set
     :param argv: The arguments for RL Zoo's ``train``
+    :param heartbeat_interval: seconds between the heartbeats of a running trial (database storages)
     """
 
     env_id: str
@@ -61,6 +63,7 @@ class Experiment:
     entry_key: str
     hyperparams: dict[str, Any]
     argv: list[str]
+    heartbeat_interval: int = DEFAULT_HEARTBEAT_INTERVAL
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,6 +82,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--env", default=None, help="environment id (default: the dataset's)")
     parser.add_argument("--algo", default=ALGO_NAME, help="RL algorithm (default: moorl)")
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter file (default: zoo_hyperparams/moorl.yml)")
+    parser.add_argument(
+        "--heartbeat-interval",
+        type=int,
+        default=DEFAULT_HEARTBEAT_INTERVAL,
+        help="with a database --storage: seconds between the heartbeats of a running trial; a trial silent for twice "
+        f"that long (its worker died) is marked failed and run again (default {DEFAULT_HEARTBEAT_INTERVAL})",
+    )
     parser.add_argument(
         "--env-kwargs",
         type=str,
@@ -134,7 +144,7 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
 
     print(f"Hyperparameters of {env_id} / {dataset_id}: entry {entry_key!r} of {conf_file}")
     zoo_argv = [*rest, "--algo", ALGO_NAME, "--env", env_id, "-conf", SELECTED_MODULE]
-    return Experiment(env_id, dataset_id, dataset, conf_file, entry_key, hyperparams, zoo_argv)
+    return Experiment(env_id, dataset_id, dataset, conf_file, entry_key, hyperparams, zoo_argv, args.heartbeat_interval)
 
 
 @contextlib.contextmanager
@@ -176,7 +186,12 @@ def run_train(argv: Sequence[str] | None = None) -> MOORLExperimentManager | Non
 
     def make_manager(*args: Any, **kwargs: Any) -> MOORLExperimentManager:
         manager = MOORLExperimentManager(
-            *args, dataset=experiment.dataset, dataset_id=experiment.dataset_id, conf_file=experiment.conf_file, **kwargs
+            *args,
+            dataset=experiment.dataset,
+            dataset_id=experiment.dataset_id,
+            conf_file=experiment.conf_file,
+            heartbeat_interval=experiment.heartbeat_interval,
+            **kwargs,
         )
         managers.append(manager)
         return manager

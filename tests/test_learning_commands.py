@@ -1,0 +1,43 @@
+"""``benchmarks/learning.py list --commands``: one runnable command per missing cell, for any scheduler (issue #17)."""
+
+import os
+import shlex
+import subprocess
+import sys
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(REPO, "benchmarks", "learning.py")
+
+
+def _list(*arguments: str) -> list[str]:
+    done = subprocess.run([sys.executable, SCRIPT, *arguments], capture_output=True, text=True, check=True, cwd=REPO)
+    return done.stdout.splitlines()
+
+
+def test_one_command_per_missing_cell(tmp_path):
+    results = tmp_path / "results"
+    (results / "cells").mkdir(parents=True)
+    listing = _list("--results", str(results), "list")
+    assert all(line.startswith("missing ") for line in listing)
+    # one cell is done: it is listed as done and gets no command
+    done_cell = listing[0].split()[1]
+    (results / "cells" / f"{done_cell}.json").write_text("{}")
+    commands = _list("--results", str(results), "--store", str(tmp_path / "store"), "list", "--commands")
+    assert len(commands) == len(listing) - 1
+
+    task, method, seed = done_cell.split("__")
+    for command in commands:
+        words = shlex.split(command)
+        assert words[:3] == ["OMP_NUM_THREADS=1", "python", "benchmarks/learning.py"]
+        assert words[words.index("--results") + 1] == str(results)
+        assert words[words.index("--store") + 1] == str(tmp_path / "store")
+        cell = (words[words.index("--task") + 1], words[words.index("--method") + 1], "s" + words[words.index("--seed") + 1])
+        assert cell != (task, method, seed)
+    # each command is a valid command line of the script: its parser takes every argument (the task and method
+    # among its choices) before the final --help stops it short of running the cell
+    for command in commands[:3]:
+        words = shlex.split(command)[2:]
+        help_run = subprocess.run([sys.executable, *words, "--help"], capture_output=True, text=True, cwd=REPO)
+        assert help_run.returncode == 0 and "--task" in help_run.stdout, help_run.stderr
+    bad = subprocess.run([sys.executable, SCRIPT, "cell", "--task", "nowhere", "--help"], capture_output=True, cwd=REPO)
+    assert bad.returncode != 0
