@@ -118,8 +118,22 @@ def test_dataset_entries_name_their_dataset_and_env(key):
     assert entry["offline_dataset"] == key
     assert entry["env"] in gym.registry
     # The environment has an entry too, for the other datasets of that environment
-    if key in PAPER_DATASETS:
-        assert entry["env"] in CONFIG
+    assert entry["env"] in CONFIG
+
+
+DATASET_ENVS = sorted({CONFIG[key]["env"] for key in DATASET_KEYS})
+
+
+@pytest.mark.parametrize("env_id", DATASET_ENVS)
+def test_unknown_dataset_of_a_known_env(env_id, tmp_path):
+    """Any other dataset of an environment with dataset entries gets the environment's entry, and trains (#15)."""
+    dataset_id = f"someone/{env_id.lower()}/unknown-v0"
+    write_stand_in(dataset_id, env_id)
+    key, entry = select_entry(CONFIG, dataset_id, env_id)
+    assert key == env_id
+    assert entry["policy"] == next(CONFIG[k]["policy"] for k in DATASET_KEYS if CONFIG[k]["env"] == env_id)
+    manager = run_train(["--dataset", dataset_id, "-n", "1", "--eval-freq", "-1", "-f", str(tmp_path), *QUICK])
+    assert manager is not None
 
 
 def test_select_entry():

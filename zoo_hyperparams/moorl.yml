@@ -194,16 +194,22 @@ local/pendulum/expert-v0:
   <<: *pendulum-defaults
   env: Pendulum-v1
   offline_dataset: local/pendulum/expert-v0
-local/mountaincar/expert-v0:
+# Any MountainCarContinuous-v0 dataset
+MountainCarContinuous-v0: &mountaincar-defaults
   <<: *moorl-defaults
-  env: MountainCarContinuous-v0
-  offline_dataset: local/mountaincar/expert-v0
   n_timesteps: 50000
   learning_starts: 1000
-local/pointmaze/umaze-v0:
+local/mountaincar/expert-v0:
+  <<: *mountaincar-defaults
+  env: MountainCarContinuous-v0
+  offline_dataset: local/mountaincar/expert-v0
+# Any PointMaze_UMaze-v3 dataset (Dict observations: MultiInputPolicy; issue #15)
+PointMaze_UMaze-v3: &pointmaze-defaults
   <<: *moorl-defaults
-  env: PointMaze_UMaze-v3
-  offline_dataset: local/pointmaze/umaze-v0
   policy: MultiInputPolicy
   n_timesteps: !!float 1e5
   learning_starts: 1000
+local/pointmaze/umaze-v0:
+  <<: *pointmaze-defaults
+  env: PointMaze_UMaze-v3
+  offline_dataset: local/pointmaze/umaze-v0

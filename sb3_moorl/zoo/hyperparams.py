@@ -43,13 +43,15 @@ ENTRY_KEYS = frozenset({"env"})
 
 def default_config_path() -> str:
     """
-    :return: ``zoo_hyperparams/moorl.yml`` of the working directory, else of the source checkout
+    :return: ``zoo_hyperparams/moorl.yml`` of the working directory, else the package's own copy
+        (``sb3_moorl/zoo_hyperparams``: a link to the checkout's top-level folder, package data in a wheel, as
+        RL Zoo ships its ``hyperparams``; issue #15)
     """
-    for root in (Path.cwd(), Path(__file__).resolve().parents[2]):
+    for root in (Path.cwd(), Path(__file__).resolve().parents[1]):
         path = root / CONFIG_NAME
         if path.is_file():
             return str(path)
-    raise FileNotFoundError(f"{CONFIG_NAME} not found in the working directory nor the source tree: pass -conf FILE")
+    raise FileNotFoundError(f"{CONFIG_NAME} not found in the working directory nor in the package: pass -conf FILE")
 
 
 def load_config(path: str) -> dict[str, dict[str, Any]]:
