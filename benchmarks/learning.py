@@ -26,6 +26,7 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -46,6 +47,7 @@ class Task:
     timesteps: int
     eval_freq: int = 5_000
     policy: str = "MlpPolicy"
+    n_eval_episodes: int = 10
     kwargs: dict[str, Any] = field(default_factory=dict)
 
 
@@ -124,10 +126,45 @@ def _git_commit() -> str:
         return "unknown"
 
 
+def checkpoint_folder(task: str, method: str, seed: int) -> str:
+    return os.path.join(RESULTS, "checkpoints", cell_name(task, method, seed))
+
+
+def read_checkpoint(folder: str) -> dict[str, Any] | None:
+    """The latest complete checkpoint of a cell (``latest`` names it; written last, atomically), or None."""
+    pointer = os.path.join(folder, "latest")
+    if not os.path.exists(pointer):
+        return None
+    with open(pointer) as file:
+        path = os.path.join(folder, file.read().strip())
+    with open(os.path.join(path, "state.json")) as file:
+        state = json.load(file)
+    state["path"] = path
+    return state
+
+
 def run_cell(
-    task_name: str, method: str, seed: int, progress_bar: bool = False, timesteps: int = 0, eval_freq: int = 0
+    task_name: str,
+    method: str,
+    seed: int,
+    progress_bar: bool = False,
+    timesteps: int = 0,
+    eval_freq: int = 0,
+    checkpoint_freq: int = 10_000,
+    callback: Any = None,
 ) -> dict[str, Any]:
-    """Train one cell in this process and write its results file (``timesteps``, ``eval_freq``: overrides, for smoke runs)."""
+    """
+    Train one cell in this process and write its results file.
+
+    Every ``checkpoint_freq`` steps the cell saves the model, its replay buffer, the evaluation history and the
+    Q probe (issue #18); started again after an interruption, it resumes from its latest checkpoint, with the
+    same ``num_timesteps`` and meta-step schedule, and no evaluation lost or repeated.
+
+    :param timesteps: override of the task's budget (smoke runs)
+    :param eval_freq: override of the task's evaluation frequency
+    :param checkpoint_freq: environment steps between checkpoints, a multiple of the evaluation frequency; 0: none
+    :param callback: an extra SB3 callback (tests interrupt a cell with one)
+    """
     import gymnasium as gym
     import gymnasium_robotics
     import minari
@@ -147,25 +184,45 @@ def run_cell(
     task, options = TASKS[task_name], dict(METHODS[method])
     if timesteps or eval_freq:
         task = Task(**{**task.__dict__, "timesteps": timesteps or task.timesteps, "eval_freq": eval_freq or task.eval_freq})
+    if checkpoint_freq and checkpoint_freq % task.eval_freq:
+        raise ValueError(f"checkpoint_freq ({checkpoint_freq}) must be a multiple of eval_freq ({task.eval_freq})")
     use_offline = options.pop("offline", True)
     if options.pop("meta_optimizer", None) == "adam":
         from stable_baselines3.common.utils import LinearSchedule
 
         options.update(meta_optimizer_class=th.optim.Adam, meta_learning_rate=LinearSchedule(3e-4, 0.0, 1.0))
     ref_min, ref_max = get_reference_scores(task.dataset_id)
-    model = MOORL(
-        task.policy,
-        task.env_id,
-        offline_dataset=task.dataset_id if use_offline else None,
-        seed=seed,
-        verbose=0,
-        **task.kwargs,
-        **options,
-    )
+    folder = checkpoint_folder(task_name, method, seed)
+    checkpoint = read_checkpoint(folder)
+    if checkpoint is None:
+        model = MOORL(
+            task.policy,
+            task.env_id,
+            offline_dataset=task.dataset_id if use_offline else None,
+            seed=seed,
+            verbose=0,
+            **task.kwargs,
+            **options,
+        )
+    else:
+        # The saved model holds num_timesteps and the meta step's horizon; the replay buffer is saved beside it
+        model = MOORL.load(
+            os.path.join(checkpoint["path"], "model.zip"),
+            env=gym.make(task.env_id),
+            offline_dataset=task.dataset_id if use_offline else None,
+        )
+        model.load_replay_buffer(os.path.join(checkpoint["path"], "replay_buffer.pkl"))
+        assert model.num_timesteps == checkpoint["num_timesteps"]
+        print(f"{cell_name(task_name, method, seed)}: resumed at {model.num_timesteps} steps", flush=True)
     eval_env = Monitor(gym.make(task.env_id))
-    eval_env.reset(seed=10_000 + seed)
+    eval_env.reset(seed=10_000 + seed + (0 if checkpoint is None else checkpoint["num_timesteps"]))
     evaluation = NormalizedScoreEvalCallback(
-        eval_env, ref_min_score=ref_min, ref_max_score=ref_max, n_eval_episodes=10, eval_freq=task.eval_freq, verbose=0
+        eval_env,
+        ref_min_score=ref_min,
+        ref_max_score=ref_max,
+        n_eval_episodes=task.n_eval_episodes,
+        eval_freq=task.eval_freq,
+        verbose=0,
     )
 
     # Mean Q of the meta critic on a fixed batch of dataset transitions, at every evaluation (the paper's Figure on
@@ -177,18 +234,63 @@ def run_cell(
     probe = probe_buffer.sample(1024)
     th.random.set_rng_state(generator_state)
     q_values: list[float] = []
+    elapsed, resumed_at = 0.0, []
+    if checkpoint is not None:
+        evaluation.history = checkpoint["history"]
+        q_values, elapsed, resumed_at = checkpoint["q_value"], checkpoint["wall_time_s"], checkpoint["resumed_at"]
+        resumed_at.append(model.num_timesteps)
 
     class QProbe(BaseCallback):
         def _on_step(self) -> bool:
+            # n_calls counts from 0 again after a resume: checkpoints fall on evaluation steps, so it stays aligned
             if self.n_calls % task.eval_freq == 0:
                 with th.no_grad():
                     q = th.cat(model.critic(probe.observations, probe.actions), dim=1)
                 q_values.append(float(q.mean()))
             return True
 
-    start = time.perf_counter()
-    model.learn(task.timesteps, callback=CallbackList([evaluation, QProbe()]), progress_bar=progress_bar)
-    elapsed = time.perf_counter() - start
+    segment_start = time.perf_counter()
+
+    class Checkpoint(BaseCallback):
+        """Saves the cell at the start of a rollout: the previous step's transition is stored and trained on."""
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_start(self) -> None:
+            steps = self.model.num_timesteps
+            if not checkpoint_freq or steps == 0 or steps % checkpoint_freq or steps == task.timesteps:
+                return
+            if resumed_at and steps == resumed_at[-1]:
+                return  # the checkpoint this segment started from
+            path = os.path.join(folder, f"step_{steps}")
+            os.makedirs(path, exist_ok=True)
+            model.save(os.path.join(path, "model.zip"))
+            model.save_replay_buffer(os.path.join(path, "replay_buffer.pkl"))
+            state = {
+                "num_timesteps": steps,
+                "history": evaluation.history,
+                "q_value": q_values,
+                "wall_time_s": elapsed + time.perf_counter() - segment_start,
+                "resumed_at": resumed_at,
+            }
+            with open(os.path.join(path, "state.json"), "w") as file:
+                json.dump(state, file)
+            with open(os.path.join(folder, "latest.tmp"), "w") as file:
+                file.write(os.path.basename(path))
+            os.replace(os.path.join(folder, "latest.tmp"), os.path.join(folder, "latest"))  # the checkpoint is complete
+            for name in os.listdir(folder):
+                if name.startswith("step_") and name != os.path.basename(path):
+                    shutil.rmtree(os.path.join(folder, name), ignore_errors=True)
+
+    callbacks = [evaluation, QProbe(), Checkpoint(), *([callback] if callback is not None else [])]
+    model.learn(
+        task.timesteps - model.num_timesteps,
+        callback=CallbackList(callbacks),
+        progress_bar=progress_bar,
+        reset_num_timesteps=checkpoint is None,
+    )
+    elapsed += time.perf_counter() - segment_start
     history = evaluation.history
     result = {
         "task": task_name,
@@ -206,6 +308,7 @@ def run_cell(
         "ref_min_score": ref_min,
         "ref_max_score": ref_max,
         "wall_time_s": round(elapsed, 1),
+        "resumed_at": resumed_at,
         "commit": _git_commit(),
         "versions": {
             "sb3_moorl": sb3_moorl.__version__,
@@ -221,6 +324,7 @@ def run_cell(
     with open(path + ".tmp", "w") as file:
         json.dump(result, file, indent=1)
     os.replace(path + ".tmp", path)  # a cell file exists only when the cell is complete
+    shutil.rmtree(folder, ignore_errors=True)
     return result
 
 

@@ -180,6 +180,23 @@ def test_entry_builds(key, tmp_path):
     assert model.policy_class is MOORL.policy_aliases[entry["policy"]]
 
 
+def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_path):
+    """``-i``: the run goes on from its num_timesteps, on the meta step's horizon (issue #14)."""
+    common = ["--dataset", "test/pendulum/random-v0", "--eval-freq", "-1", "-f", str(tmp_path), *QUICK]
+    params = ["-params", "learning_starts:50", "batch_size:16", "meta_horizon:300"]
+    first = run_train([*common, "-n", "100", *params, "--save-replay-buffer"])
+    assert first is not None
+    saved = os.path.join(first.save_path, f"{first.env_name}.zip")
+    second = run_train([*common, "-n", "100", *params, "-i", saved])
+    assert second is not None and second.save_path != first.save_path
+    model = MOORL.load(os.path.join(second.save_path, f"{second.env_name}.zip"))
+    # 100 more steps after the first 100 (RL Zoo alone would restart at 0), the meta step at 1 - 200 / 300
+    assert model.num_timesteps == 200 and model.meta_step_horizon == 300
+    assert model.meta_optimizer is not None
+    assert model.meta_optimizer.param_groups[0]["lr"] == pytest.approx(1 - 200 / 300)
+    assert "learn" not in vars(model)
+
+
 # ---------------------------------------------------------------- registration and naming
 
 

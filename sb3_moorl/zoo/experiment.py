@@ -1,5 +1,6 @@
 """RL Zoo's ExperimentManager for MOORL: runs named by (environment, dataset), normalised-score evaluation."""
 
+import functools
 import os
 from typing import Any
 
@@ -8,6 +9,7 @@ from huggingface_sb3 import EnvironmentName
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import get_latest_run_id
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import EvalCallback
 
 from sb3_moorl.zoo.distributed import (
@@ -69,6 +71,8 @@ class MOORLExperimentManager(ExperimentManager):
     - MOORL's own YAML strings turned into objects (``meta_learning_rate: lin_1.0``,
       ``meta_optimizer_class: torch.optim.Adam``);
     - the dataset and the user's hyperparameter file recorded in the run's ``args.yml``;
+    - ``-i`` (continue a trained agent) goes on with the run: ``-n`` more steps from the saved ``num_timesteps``,
+      so the meta step follows one schedule over the run (issue #14; RL Zoo restarts the step count at 0);
     - with a database ``--storage``, a study that workers started together can share (issue #17): the storage and
       the study are created before the trials, with retries, and running trials send heartbeats, so a killed
       worker's trial is marked failed and run again; each trial records its ``worker`` (``host:pid``).
@@ -147,6 +151,16 @@ class MOORLExperimentManager(ExperimentManager):
         else:
             eval_callback = EvalCallback(eval_env, **eval_kwargs)
         self.callbacks.append(eval_callback)
+
+    def learn(self, model: BaseAlgorithm) -> None:
+        if not self.continue_training:
+            super().learn(model)
+            return
+        model.learn = functools.partial(model.learn, reset_num_timesteps=False)  # type: ignore[method-assign]
+        try:
+            super().learn(model)
+        finally:
+            del model.learn  # the instance attribute only: the class's learn is back
 
     def hyperparameters_optimization(self) -> None:
         if not is_rdb_url(self.storage):

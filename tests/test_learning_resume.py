@@ -1,0 +1,92 @@
+"""A learning-benchmark cell stopped at any moment resumes from its last checkpoint (issue #18)."""
+
+import json
+import os
+import sys
+import warnings
+
+import gymnasium as gym
+import minari
+import pytest
+from conftest import rollout_episodes
+from minari.data_collector import EpisodeBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
+import learning  # type: ignore[import-not-found]
+
+TASK = "pendulum-tiny"
+SMALL = dict(batch_size=16, learning_starts=50, buffer_size=2000, policy_kwargs=dict(net_arch=[16]))
+
+
+class Interrupted(Exception):
+    pass
+
+
+class Recorder(BaseCallback):
+    """Records ``(num_timesteps, meta step size)`` at every step, and stops the run at ``stop_at`` (a crash)."""
+
+    def __init__(self, stop_at: int = 0) -> None:
+        super().__init__()
+        self.stop_at = stop_at
+        self.meta_steps: list[tuple[int, float]] = []
+        self.horizons: set[int | None] = set()
+
+    def _on_step(self) -> bool:
+        self.meta_steps.append((self.model.num_timesteps, self.model.meta_optimizer.param_groups[0]["lr"]))
+        self.horizons.add(self.model.meta_step_horizon)
+        if self.model.num_timesteps == self.stop_at:
+            raise Interrupted
+        return True
+
+
+@pytest.fixture
+def tiny_task(monkeypatch, tmp_path):
+    env = gym.make("Pendulum-v1")
+    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(rollout_episodes(env, n_episodes=3))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        minari.create_dataset_from_buffers(
+            "test/pendulum/ref-v0", buffers, env="Pendulum-v1", ref_min_score=-1400.0, ref_max_score=-150.0, data_format="hdf5"
+        )
+    task = learning.Task("Pendulum-v1", "test/pendulum/ref-v0", 300, eval_freq=50, n_eval_episodes=1, kwargs=SMALL)
+    monkeypatch.setitem(learning.TASKS, TASK, task)
+    monkeypatch.setattr(learning, "RESULTS", str(tmp_path / "results"))
+    monkeypatch.setattr(learning, "CELLS", str(tmp_path / "results" / "cells"))
+    return task
+
+
+def test_cell_resumes_where_it_stopped(tiny_task):
+    folder = learning.checkpoint_folder(TASK, "moorl", 0)
+    crash = Recorder(stop_at=230)
+    with pytest.raises(Interrupted):
+        learning.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=crash)
+    assert not os.path.exists(learning.cell_path(TASK, "moorl", 0))
+    checkpoint = learning.read_checkpoint(folder)
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 200
+    assert checkpoint["history"]["timesteps"] == [50, 100, 150, 200]
+    assert sorted(os.listdir(folder)) == ["latest", "step_200"]  # older checkpoints are removed
+
+    resumed = Recorder()
+    result = learning.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=resumed)
+    # no step lost or repeated: the resumed segment starts at 201, the evaluations are those of one run
+    assert resumed.meta_steps[0][0] == 201 and resumed.meta_steps[-1][0] == 300
+    assert result["timesteps"] == [50, 100, 150, 200, 250, 300]
+    assert len(result["normalized_score"]) == len(result["q_value"]) == 6
+    assert result["resumed_at"] == [200]
+    assert not os.path.exists(folder)
+    with open(learning.cell_path(TASK, "moorl", 0)) as file:
+        assert json.load(file)["timesteps"] == result["timesteps"]
+
+    # the same meta-step schedule as an uninterrupted run of the same cell, over the same horizon
+    learning.set_results_folder(os.path.join(learning.RESULTS, "uninterrupted"))
+    whole = Recorder()
+    learning.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=whole)
+    assert crash.horizons == resumed.horizons == whole.horizons == {300}
+    # steps 1-200 from the first segment (201-230 were lost with the crash and run again), 201-300 from the second
+    assert crash.meta_steps[:200] + resumed.meta_steps == whole.meta_steps
+
+
+def test_checkpoints_fall_on_evaluations(tiny_task):
+    with pytest.raises(ValueError, match="multiple of eval_freq"):
+        learning.run_cell(TASK, "moorl", 0, checkpoint_freq=75)
