@@ -1,5 +1,7 @@
 """From a Minari dataset to training tensors: alignment of every transition, layouts, and errors on bad data."""
 
+import minari
+import minari.storage.hosting
 import numpy as np
 import pytest
 import torch as th
@@ -7,6 +9,7 @@ from conftest import CounterEnv, GoalEnv, ImageEnv, rollout_episodes
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecTransposeImage
 
+from sb3_moorl import MOORL
 from sb3_moorl.offline import OfflineBuffer, load_minari_dataset
 
 
@@ -141,3 +144,30 @@ def test_actions_out_of_bounds(make_dataset, counter_episodes):
     dataset = make_dataset("test/counter/bounds-v0", counter_episodes, env.observation_space, env.action_space)
     with pytest.raises(ValueError, match=r"episode 0: 1 action values outside"):
         OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+
+
+def test_download_without_network_names_the_offline_ways(monkeypatch):
+    class ConnectError(Exception):
+        """What Minari's remote client (httpx) raises without network."""
+
+    def unreachable(dataset_id: str, force_download: bool = False) -> None:
+        raise ConnectError("[Errno -2] Name or service not known")
+
+    monkeypatch.setattr(minari, "download_dataset", unreachable)
+    monkeypatch.setattr(minari.storage.hosting, "download_dataset", unreachable)
+    message = (
+        r"(?s)Could not download offline dataset 'mujoco/hopper/medium-v0'.*ConnectError: \[Errno -2\]"
+        r".*MINARI_DATASETS_PATH.*python -m sb3_moorl\.datasets collect"
+    )
+    with pytest.raises(ConnectionError, match=message):
+        load_minari_dataset("mujoco/hopper/medium-v0", download=True)
+    model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="mujoco/hopper/medium-v0", download_dataset=True)
+    with pytest.raises(ConnectionError, match=message):
+        model.learn(10)
+
+
+def test_episodes_beyond_the_stored_dataset(pendulum_dataset):
+    subset = load_minari_dataset("test/pendulum/random-v0", episode_indices=[2, 0])
+    assert subset.total_episodes == 2 and list(subset.episode_indices) == [2, 0]
+    with pytest.raises(ValueError, match=r"up to episode 5, but the stored dataset has 3 episodes.*set_offline_dataset"):
+        load_minari_dataset("test/pendulum/random-v0", episode_indices=[0, 5])

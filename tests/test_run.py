@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 from conftest import GoalEnv, ImageEnv, rollout_episodes
-from stable_baselines3 import HerReplayBuffer
+from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
@@ -64,7 +64,9 @@ def test_without_dataset_is_online_sac():
     model = MOORL("MlpPolicy", "Pendulum-v1", **SMALL)
     model.learn(60)
     assert model.offline_buffer is None
-    assert model._n_updates == (60 - 20) * model.inner_steps
+    # as SAC: one update per environment step after learning_starts (train_freq=1, gradient_steps=1)
+    assert model._n_updates == 60 - 20
+    assert model._n_inner_updates == (60 - 20) * model.inner_steps
 
 
 def test_env_recovered_from_dataset(pendulum_dataset):
@@ -107,8 +109,8 @@ def test_bad_arguments():
         MOORL("MlpPolicy", "Pendulum-v1", inner_steps=0)
     with pytest.raises(ValueError, match="offline_ratio"):
         MOORL("MlpPolicy", "Pendulum-v1", offline_ratio=1.5)
-    with pytest.raises(ValueError, match="n_steps"):
-        MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="x/y-v0", n_steps=3)
+    with pytest.raises(ValueError, match=r"reward_shift with n-step returns.*gamma < 1"):
+        MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="x/y-v0", n_steps=3, gamma=1.0, reward_shift=-1.0)
 
 
 def test_n_envs_and_callbacks(pendulum_dataset, tmp_path):
@@ -188,3 +190,38 @@ def test_no_host_sync_per_step(pendulum_dataset, monkeypatch):
     calls.clear()
     model.train(gradient_steps=10, batch_size=16)
     assert len(calls) == one_iteration
+
+
+def test_n_updates_counts_gradient_steps_as_sac():
+    """`_n_updates` (train/n_updates) counts gradient_steps units as SAC's; inner steps are counted apart (#15)."""
+    kwargs = {**SMALL, "train_freq": 4, "gradient_steps": 3}
+    sac = SAC("MlpPolicy", "Pendulum-v1", **kwargs).learn(60)
+    model = MOORL("MlpPolicy", "Pendulum-v1", inner_steps=2, **kwargs).learn(60)
+    assert model._n_updates == sac._n_updates == 30  # 10 rollouts past learning_starts, 3 gradient steps each
+    assert model.logger.name_to_value["train/n_updates"] == sac.logger.name_to_value["train/n_updates"] == 30
+    assert model._n_inner_updates == model.logger.name_to_value["train/n_inner_updates"] == 60
+
+
+def _weights(module: th.nn.Module) -> list[th.Tensor]:
+    return [param.detach().clone() for param in module.parameters()]
+
+
+@pytest.mark.parametrize("algorithm", [SAC, MOORL])
+def test_actor_optimizer_as_in_sac(pendulum_dataset, algorithm):
+    """`model.actor.optimizer` / `model.critic.optimizer` are the optimizers that take the gradient steps (#15)."""
+    kwargs = {**SMALL, "learning_rate": LinearSchedule(1e-3, 1e-4, 1.0)}
+    if algorithm is MOORL:
+        kwargs.update(offline_dataset=pendulum_dataset, meta_horizon=1000)  # a meta step > 0 in the train() below
+    model = algorithm("MlpPolicy", "Pendulum-v1", **kwargs)
+    model.learn(40)
+    # inspection: the learning rate of the last train() call
+    assert model.actor.optimizer.param_groups[0]["lr"] == pytest.approx(model.logger.name_to_value["train/learning_rate"])
+    assert model.critic.optimizer.param_groups[0]["lr"] == pytest.approx(model.logger.name_to_value["train/learning_rate"])
+    # a learning rate set by hand (the schedule's update switched off): a frozen actor, a training critic
+    model._update_learning_rate = lambda optimizers: None  # type: ignore[method-assign]
+    for group in model.actor.optimizer.param_groups:
+        group["lr"] = 0.0
+    actor, critic = _weights(model.actor), _weights(model.critic)
+    model.train(gradient_steps=2, batch_size=16)
+    assert all(th.equal(before, after) for before, after in zip(actor, _weights(model.actor), strict=True))
+    assert any(not th.equal(before, after) for before, after in zip(critic, _weights(model.critic), strict=True))

@@ -2,6 +2,7 @@
 
 import shutil
 
+import minari
 import numpy as np
 import pytest
 import torch as th
@@ -42,7 +43,11 @@ def test_save_load_predict_and_state(pendulum_dataset, tmp_path):
     inner_saved = model.inner_critic.optimizer.state_dict()["state"]
     inner_loaded = loaded.inner_critic.optimizer.state_dict()["state"]
     assert all(th.equal(inner_saved[k]["exp_avg"], inner_loaded[k]["exp_avg"]) for k in inner_saved)
-    assert loaded._n_meta_updates == model._n_meta_updates and loaded.inner_steps == model.inner_steps
+    # SB3's names for the optimizers still name the restored inner ones (issue #15)
+    assert loaded.actor.optimizer is loaded.inner_actor.optimizer
+    assert loaded.critic.optimizer is loaded.inner_critic.optimizer
+    assert loaded._n_updates == model._n_updates and loaded._n_inner_updates == model._n_inner_updates
+    assert loaded.inner_steps == model.inner_steps
 
     # without its dataset, learning says where to get it
     with pytest.raises(FileNotFoundError, match="minari download test/pendulum/random-v0"):
@@ -93,3 +98,42 @@ def test_model_of_other_algorithm(tmp_path):
     SAC("MlpPolicy", "Pendulum-v1").save(tmp_path / "sac")
     with pytest.raises(TypeError, match=r"MOORL needs a MOORLPolicy.*saved by another algorithm"):
         MOORL.load(tmp_path / "sac")
+
+
+def test_split_dataset_recorded_as_its_episodes(pendulum_dataset, tmp_path):
+    """A subset of a dataset (minari.split_dataset) is what training after load() reads, not the whole (issue #15)."""
+    _, part = minari.split_dataset(pendulum_dataset, sizes=[2, 1], seed=0)
+    model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=part, meta_horizon=60, **SMALL)
+    model.learn(30)
+    assert model.offline_buffer is not None and model.offline_buffer.size == part.total_steps == 200
+    model.save(tmp_path / "part")
+
+    loaded = MOORL.load(tmp_path / "part", env=model.get_env())
+    assert loaded.offline_dataset_id == "test/pendulum/random-v0"
+    assert loaded.offline_dataset_episodes == [int(index) for index in part.episode_indices]
+    loaded.learn(30, reset_num_timesteps=False)
+    # the same transitions as before saving, in the same order
+    assert loaded.offline_buffer is not None and loaded.offline_buffer.size == 200
+    assert th.equal(loaded.offline_buffer.rewards, model.offline_buffer.rewards)
+    # attaching the whole dataset again forgets the subset
+    loaded.set_offline_dataset("test/pendulum/random-v0")
+    assert loaded.offline_dataset_episodes is None
+
+
+def test_dataset_outside_the_store_says_how_to_reattach(pendulum_dataset, tmp_path):
+    shutil.copytree(dataset_path("test/pendulum/random-v0"), tmp_path / "copy")
+    elsewhere = minari.MinariDataset(str(tmp_path / "copy" / "data"))
+    with pytest.warns(UserWarning, match=r"not from the local Minari store.*MOORL\.load\(path, offline_dataset=dataset\)"):
+        MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=elsewhere, **SMALL)
+
+
+def test_load_model_saved_before_the_counters_changed(tmp_path):
+    model = MOORL("MlpPolicy", "Pendulum-v1", **SMALL).learn(30)
+    n_updates, n_inner_updates = model._n_updates, model._n_inner_updates
+    # the counters as models saved before issue #15 hold them: `_n_updates` counted inner steps
+    model._n_meta_updates, model._n_updates = n_updates, n_inner_updates  # type: ignore[attr-defined]
+    del model._n_inner_updates
+    model.save(tmp_path / "old")
+    loaded = MOORL.load(tmp_path / "old")
+    assert loaded._n_updates == n_updates and loaded._n_inner_updates == n_inner_updates == 4 * n_updates
+    assert not hasattr(loaded, "_n_meta_updates")

@@ -131,8 +131,11 @@ def test_no_meta_update_copies_adapted(pendulum_dataset):
 def test_inner_steps_count_and_meta_lr_schedule(pendulum_dataset):
     model = MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, batch_size=8, learning_starts=0, inner_steps=3, seed=0)
     model.learn(20)
-    assert model._n_meta_updates == 20
-    assert model._n_updates == 60
+    # SB3's meaning: one update per gradient step (a meta-iteration); the K inner SAC steps are counted apart (#15)
+    assert model._n_updates == 20
+    assert model._n_inner_updates == 60
+    logged = model.logger.name_to_value
+    assert logged["train/n_updates"] == 20 and logged["train/n_inner_updates"] == 60
     # Reptile's annealing: 1 at the start, 0 at the end of training
     assert model.meta_lr_schedule(1.0) == 1.0 and model.meta_lr_schedule(0.0) == 0.0
     model = MOORL("MlpPolicy", "Pendulum-v1", meta_learning_rate=ConstantSchedule(0.5), learning_starts=0)

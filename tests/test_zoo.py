@@ -236,9 +236,9 @@ def test_experiment_from_dataset(pendulum_dataset):
     assert experiment.hyperparams["offline_dataset"] == "test/pendulum/random-v0"
     assert experiment.argv[:2] == ["-n", "10"] and experiment.argv[-4:-2] == ["--env", "Pendulum-v1"]
     # Neither the dataset nor its environment has an entry: `default`
-    env = gym.make("MountainCarContinuous-v0")
-    write_episodes("test/mountaincar/random-v0", rollout_episodes(env, 1), env.observation_space, env.action_space, env=env)
-    assert prepare_experiment(["--dataset", "test/mountaincar/random-v0"]).entry_key == "default"
+    env = gym.make("InvertedPendulum-v5", max_episode_steps=20)
+    write_episodes("test/inverted/random-v0", rollout_episodes(env, 1), env.observation_space, env.action_space, env=env)
+    assert prepare_experiment(["--dataset", "test/inverted/random-v0"]).entry_key == "default"
     # An entry of a dataset that is not stored locally gives its env
     with pytest.warns(UserWarning, match="not in the local Minari store"):
         assert prepare_experiment(["--dataset", "D4RL/pen/expert-v2"]).env_id == "AdroitHandPen-v1"
@@ -256,7 +256,8 @@ def test_environment_arguments_from_dataset():
     assert info is not None and info.env_id == "PointMaze_UMaze-v3"
     assert info.env_kwargs == {"continuing_task": False, "max_episode_steps": 50}
     experiment = prepare_experiment(["--dataset", "test/pointmaze/args-v0", "--env-kwargs", "reward_type:'dense'"])
-    assert experiment.entry_key == "default"
+    assert experiment.entry_key == "PointMaze_UMaze-v3"  # the environment's entry: MultiInputPolicy (issue #15)
+    assert experiment.hyperparams["policy"] == "MultiInputPolicy"
     assert experiment.hyperparams["env_kwargs"] == {"continuing_task": False, "max_episode_steps": 50, "reward_type": "dense"}
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from minari import MinariDataset
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -27,13 +27,24 @@ from sb3_moorl.moorl.updates import (
 )
 from sb3_moorl.offline import OfflineBuffer, interleave_samples, load_minari_dataset, split_samples
 from sb3_moorl.offline.batches import Samples
-from sb3_moorl.offline.loading import check_action_space, check_observation_space, dataset_id_of
+from sb3_moorl.offline.loading import (
+    check_action_space,
+    check_observation_space,
+    dataset_episodes_of,
+    dataset_id_of,
+    is_in_store,
+)
 
 SelfMOORL = TypeVar("SelfMOORL", bound="MOORL")
 
 SamplingMode = Literal["pick_buffer", "symmetric", "offline_then_online"]
 SAMPLING_MODES = ("pick_buffer", "symmetric", "offline_then_online")
 TargetUpdateSource = Literal["inner", "meta"]
+
+_N_STEP_SHIFT_ERROR = (
+    "reward_shift with n-step returns (n_steps > 1) needs gamma < 1: the shift of each reward summed in a return is "
+    "recovered from the return's discount gamma^m. Use gamma < 1 or n_steps=1."
+)
 
 
 class MOORL(OffPolicyAlgorithm):
@@ -70,6 +81,16 @@ class MOORL(OffPolicyAlgorithm):
       (``target_update_source="inner"``), or of the meta critic after each meta-update (``"meta"``).
     - The entropy temperature is not meta-learned: Algorithm 1 meta-updates only actor and critic; the inner steps
       tune it as SAC does, and it carries over between meta-iterations.
+    - BatchNorm running statistics are averages of the batches seen, not learned weights: they are copied into the
+      inner networks with the meta weights, and the meta networks take the adapted ones after each meta-iteration
+      (not the Reptile step). The target critic copies its source critic's statistics at every target update, as
+      SB3's SAC does (issue #15).
+
+    Where MOORL's counters and optimizers differ from SAC's (issue #15): ``_n_updates`` (``train/n_updates``) counts
+    meta-iterations, the units of ``gradient_steps``, as SAC counts its gradient steps; the inner SAC steps are
+    ``_n_inner_updates`` (``train/n_inner_updates``), ``inner_steps`` times more. ``actor.optimizer`` and
+    ``critic.optimizer`` are the inner optimizers (``inner_actor.optimizer``, ``inner_critic.optimizer``): they take
+    the gradient steps and hold the inner parameters. The meta parameters move with ``meta_optimizer``.
 
     Ablations with the same code and speed: ``meta_update=False`` (the adapted weights replace the meta ones:
     plain SAC with K gradient steps per iteration) and ``sampling_mode="symmetric"`` (every batch half offline,
@@ -102,12 +123,12 @@ class MOORL(OffPolicyAlgorithm):
     :param optimize_memory_usage: Enable a memory efficient variant of the online replay buffer
         at a cost of more complexity.
         See https://github.com/DLR-RM/stable-baselines3/issues/37#issuecomment-637501195
-    :param n_steps: When n_step > 1, uses n-step return (with the NStepReplayBuffer) for online data.
-        Not supported together with an offline dataset.
+    :param n_steps: When n_step > 1, uses n-step returns: SB3's NStepReplayBuffer for online data, and the same
+        n-step returns (stopped at terminations, truncations and episode ends) on the offline buffer
     :param ent_coef: Entropy regularization coefficient (the paper's alpha). Set it to 'auto' to learn it
         automatically (initial value 1.0, the paper's) and 'auto_0.1' for using 0.1 as initial value
     :param target_update_interval: update the target network every ``target_update_interval`` inner gradient steps
-        (meta-iterations when ``target_update_source="meta"``)
+        (``_n_inner_updates``; meta-iterations, ``_n_updates``, when ``target_update_source="meta"``)
     :param target_entropy: target entropy when learning ``ent_coef``; 'auto' is the paper's ``-dim(A) / 2``
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
         instead of action noise exploration (default: False)
@@ -219,6 +240,8 @@ class MOORL(OffPolicyAlgorithm):
     ):
         self._offline_dataset: MinariDataset | None = None
         self.offline_buffer: OfflineBuffer | None = None
+        # The episodes of `offline_dataset_id` the model trains on, when a subset (issue #15); None: all of them
+        self.offline_dataset_episodes: list[int] | None = None
         self.download_dataset = download_dataset
         self.offline_dataset_id: str | None = self._resolve_dataset(offline_dataset)
         if env is None and _init_setup_model:
@@ -280,7 +303,8 @@ class MOORL(OffPolicyAlgorithm):
         self.target_update_source = target_update_source
         self.reward_scale = reward_scale
         self.reward_shift = reward_shift
-        self._n_meta_updates = 0
+        # Inner SAC steps; `_n_updates` counts meta-iterations, as SAC counts gradient steps (issue #15)
+        self._n_inner_updates = 0
 
         if _init_setup_model:
             self._setup_model()
@@ -301,8 +325,8 @@ class MOORL(OffPolicyAlgorithm):
             raise ValueError(f"target_update_source must be 'inner' or 'meta', got {self.target_update_source!r}.")
         if not 0.0 <= self.offline_ratio <= 1.0:
             raise ValueError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}.")
-        if self.n_steps > 1 and self.offline_dataset_id is not None:
-            raise ValueError("n-step returns (n_steps > 1) are not supported with an offline dataset: use n_steps=1.")
+        if self.n_steps > 1 and self.reward_shift != 0.0 and self.gamma == 1.0:
+            raise ValueError(_N_STEP_SHIFT_ERROR)
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -313,9 +337,13 @@ class MOORL(OffPolicyAlgorithm):
             )
         self._check_arguments()
         self._create_aliases()
-        # Running mean and running var
-        self.batch_norm_stats = get_parameters_by_name(self.inner_critic, ["running_"])
+        # Running mean and running var of the target's source critic, copied at every target update as in SAC
+        source_critic = self.inner_critic if self.target_update_source == "inner" else self.critic
+        self.batch_norm_stats = get_parameters_by_name(source_critic, ["running_"])
         self.batch_norm_stats_target = get_parameters_by_name(self.critic_target, ["running_"])
+        # All buffers (BatchNorm statistics) of the meta and inner networks, copied with the weights (issue #15)
+        self._meta_buffers = self.policy.meta_buffers()
+        self._inner_buffers = self.policy.inner_buffers()
         if self.target_entropy == "auto":
             # The paper's target entropy: -dim(A) / 2 (SAC uses -dim(A))
             assert self.action_space.shape is not None
@@ -367,7 +395,19 @@ class MOORL(OffPolicyAlgorithm):
             return offline_dataset
         if isinstance(offline_dataset, MinariDataset):
             self._offline_dataset = offline_dataset
-            return dataset_id_of(offline_dataset)
+            dataset_id = dataset_id_of(offline_dataset)
+            # A subset (`minari.split_dataset`, `filter_episodes`) is recorded as its episodes of the stored dataset,
+            # so that learning after load() reads the same episodes, not the whole dataset (issue #15)
+            self.offline_dataset_episodes = dataset_episodes_of(offline_dataset)
+            if not is_in_store(offline_dataset):
+                warnings.warn(
+                    f"Offline dataset '{dataset_id}' is read from {offline_dataset.spec.data_path}, not from the "
+                    "local Minari store (MINARI_DATASETS_PATH): the model records its id, and learning after "
+                    f"`MOORL.load()` would read the store's '{dataset_id}'. Re-attach this dataset after loading: "
+                    "`MOORL.load(path, offline_dataset=dataset)` or `model.set_offline_dataset(dataset)`.",
+                    stacklevel=3,
+                )
+            return dataset_id
         raise TypeError(
             "offline_dataset must be a Minari dataset id (str), a MinariDataset or None, "
             f"not {type(offline_dataset).__name__}."
@@ -376,7 +416,9 @@ class MOORL(OffPolicyAlgorithm):
     def _get_offline_dataset(self) -> MinariDataset:
         if self._offline_dataset is None:
             assert self.offline_dataset_id is not None
-            self._offline_dataset = load_minari_dataset(self.offline_dataset_id, download=self.download_dataset)
+            self._offline_dataset = load_minari_dataset(
+                self.offline_dataset_id, download=self.download_dataset, episode_indices=self.offline_dataset_episodes
+            )
         return self._offline_dataset
 
     def set_offline_dataset(self, offline_dataset: str | MinariDataset | None) -> None:
@@ -387,6 +429,7 @@ class MOORL(OffPolicyAlgorithm):
         """
         self._offline_dataset = None
         self.offline_buffer = None
+        self.offline_dataset_episodes = None
         self.offline_dataset_id = self._resolve_dataset(offline_dataset)
         self._check_arguments()
         if self._offline_dataset is not None:
@@ -401,11 +444,14 @@ class MOORL(OffPolicyAlgorithm):
         """Read the offline dataset into the offline buffer, once (issue #2: lazily, never at ``load()``)."""
         if self.offline_buffer is not None or self.offline_dataset_id is None:
             return
+        n_steps, gamma = self._n_step_settings()
         self.offline_buffer = OfflineBuffer.from_minari(
             self._get_offline_dataset(),
             self.observation_space,
             self.action_space,  # type: ignore[arg-type]
             device=self.device,
+            n_steps=n_steps,
+            gamma=gamma,
         )
         if self.verbose >= 1:
             print(f"Offline buffer: {self.offline_buffer.size} transitions from '{self.offline_dataset_id}'")
@@ -426,6 +472,12 @@ class MOORL(OffPolicyAlgorithm):
             # A new run: its first learn() call sets the default horizon; later chunks (reset_num_timesteps=False) keep it
             self._first_learn_total = total_timesteps
         return total_timesteps, callback
+
+    def _n_step_settings(self) -> tuple[int, float]:
+        """``n_steps`` and gamma of the online buffer's returns, which the offline buffer's follow (issue #15)."""
+        if isinstance(self.replay_buffer, NStepReplayBuffer):
+            return self.replay_buffer.n_steps, self.replay_buffer.gamma
+        return 1, self.gamma
 
     # ---------------------------------------------------------------- training
 
@@ -463,8 +515,20 @@ class MOORL(OffPolicyAlgorithm):
             n_offline = round(n_batches * batch_size * self.offline_ratio)
             samples = self._sample_mixed(1, n_offline, n_batches * batch_size - n_offline)
         if self.reward_scale != 1.0 or self.reward_shift != 0.0:
-            samples = samples._replace(rewards=self.reward_scale * samples.rewards + self.reward_shift)
+            samples = self._transform_rewards(samples)
         return split_samples(samples, n_batches)
+
+    def _transform_rewards(self, samples: Samples) -> Samples:
+        """``reward_scale * r + reward_shift`` for every reward, also inside n-step returns."""
+        if samples.discounts is None:
+            return samples._replace(rewards=self.reward_scale * samples.rewards + self.reward_shift)
+        # An n-step return sums m rewards, sum_{k<m} gamma^k (s r_k + b) = s R + b (1 - gamma^m) / (1 - gamma),
+        # and the samples' discounts are gamma^m (SB3's NStepReplayBuffer)
+        _, gamma = self._n_step_settings()
+        if self.reward_shift != 0.0 and gamma == 1.0:
+            raise ValueError(_N_STEP_SHIFT_ERROR)
+        shift = 0.0 if self.reward_shift == 0.0 else self.reward_shift * (1.0 - samples.discounts) / (1.0 - gamma)
+        return samples._replace(rewards=self.reward_scale * samples.rewards + shift)
 
     def _action_log_prob(self, actor: Actor, observations: Any) -> tuple[th.Tensor, th.Tensor]:
         """``actor.action_log_prob``, with a direct formula for the squashed Gaussian (gSDE keeps SB3's path)."""
@@ -569,7 +633,8 @@ class MOORL(OffPolicyAlgorithm):
         warnings.warn(
             f"MOORL's meta step size is 0 (num_timesteps={self.num_timesteps}, meta step horizon={horizon}): "
             "train() leaves the actor and critic unchanged. To train on, set a longer horizon "
-            "(`model.meta_horizon = <total environment steps of the run>`) or a constant `meta_learning_rate`.",
+            "(`model.meta_horizon = <total environment steps of the run>`; RL Zoo: `-params meta_horizon:N`) "
+            "or a constant `meta_learning_rate`.",
             stacklevel=3,
         )
 
@@ -603,24 +668,29 @@ class MOORL(OffPolicyAlgorithm):
             batches = self._sample_batches(self.inner_steps, batch_size, offline)
             # Inner loop: start from the meta weights (the inner Adam moments carry over)
             copy_parameters(self._inner_params, self._meta_params)
+            if self._meta_buffers:
+                copy_parameters(self._inner_buffers, self._meta_buffers)  # BatchNorm statistics (issue #15)
             for batch in batches:
                 self._inner_step(batch, stats)
-                self._n_updates += 1
-                if self.target_update_source == "inner" and self._n_updates % self.target_update_interval == 0:
+                self._n_inner_updates += 1
+                if self.target_update_source == "inner" and self._n_inner_updates % self.target_update_interval == 0:
                     self._update_target()
             # Outer loop: the Reptile meta-update
             if self.meta_update:
                 reptile_update(self._meta_params, self._inner_params, self.meta_optimizer)
             else:
                 copy_parameters(self._meta_params, self._inner_params)
-            self._n_meta_updates += 1
-            if self.target_update_source == "meta" and self._n_meta_updates % self.target_update_interval == 0:
+            if self._meta_buffers:
+                # Running statistics average the batches seen: the meta networks take the adapted ones (issue #15)
+                copy_parameters(self._meta_buffers, self._inner_buffers)
+            self._n_updates += 1
+            if self.target_update_source == "meta" and self._n_updates % self.target_update_interval == 0:
                 self._update_target()
 
         n_inner = max(gradient_steps * self.inner_steps, 1)
         means = {name: float((value / n_inner).item()) for name, value in stats.items()}  # one sync per train() call
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/n_meta_updates", self._n_meta_updates, exclude="tensorboard")
+        self.logger.record("train/n_inner_updates", self._n_inner_updates, exclude="tensorboard")
         self.logger.record("train/ent_coef", means["ent_coef"])
         self.logger.record("train/actor_loss", means["actor_loss"])
         self.logger.record("train/critic_loss", means["critic_loss"])
@@ -679,6 +749,10 @@ class MOORL(OffPolicyAlgorithm):
         :param offline_dataset: attach this dataset instead of the one the model was trained with
         """
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if "_n_meta_updates" in model.__dict__:
+            # Saved before issue #15: `_n_updates` counted inner steps, `_n_meta_updates` meta-iterations
+            model._n_inner_updates = model._n_updates
+            model._n_updates = model.__dict__.pop("_n_meta_updates")
         if offline_dataset is not None:
             model.set_offline_dataset(offline_dataset)
         return model
@@ -701,6 +775,8 @@ class MOORL(OffPolicyAlgorithm):
             "_target_source_params",
             "batch_norm_stats",
             "batch_norm_stats_target",
+            "_meta_buffers",
+            "_inner_buffers",
             "_in_learn",
         ]
 

@@ -37,7 +37,9 @@ class MOORLPolicy(SACPolicy):
       saved, and are moved only by the Reptile meta-update.
     - ``inner_actor``, ``inner_critic``: the *inner* (fast) parameters. Each meta-iteration copies the meta
       weights into them and takes K SAC gradient steps with their optimizers (``inner_actor.optimizer``,
-      ``inner_critic.optimizer``, Adam at the SAC learning rate).
+      ``inner_critic.optimizer``, Adam at the SAC learning rate). ``actor.optimizer`` and ``critic.optimizer``
+      are the same two optimizers, where SB3 code looks for SAC's (issue #15): setting their learning rate
+      changes the gradient steps, as in SAC; they hold the inner parameters, not ``actor.parameters()``.
     - ``critic_target``: the EMA target critic used by the inner SAC steps.
 
     With ``share_features_extractor=True`` (as the paper does for pixels) the actor and critic of each pair
@@ -77,6 +79,9 @@ class MOORLPolicy(SACPolicy):
             lr=lr_schedule(1),  # type: ignore[call-arg]
             **self._inner_optimizer_kwargs(),
         )
+        # SB3 code reaches for `actor.optimizer` / `critic.optimizer`: the optimizers that take the gradient steps
+        self.actor.optimizer = self.inner_actor.optimizer
+        self.critic.optimizer = self.inner_critic.optimizer
         # The target critic never shares the features extractor
         self.critic_target = self.make_critic(features_extractor=None)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -98,13 +103,21 @@ class MOORLPolicy(SACPolicy):
         """Inner parameters, in the same order as :meth:`meta_parameters`."""
         return _unique(list(self.inner_actor.parameters()) + list(self.inner_critic.parameters()))
 
+    def meta_buffers(self) -> list[th.Tensor]:
+        """Buffers (BatchNorm running statistics) of the meta actor and critic, each once."""
+        return _unique(list(self.actor.buffers()) + list(self.critic.buffers()))
+
+    def inner_buffers(self) -> list[th.Tensor]:
+        """Buffers of the inner actor and critic, in the same order as :meth:`meta_buffers`."""
+        return _unique(list(self.inner_actor.buffers()) + list(self.inner_critic.buffers()))
+
     def set_training_mode(self, mode: bool) -> None:
         super().set_training_mode(mode)
         self.inner_actor.set_training_mode(mode)
         self.inner_critic.set_training_mode(mode)
 
 
-def _unique(params: list[nn.Parameter]) -> list[th.Tensor]:
+def _unique(params: list[nn.Parameter] | list[th.Tensor]) -> list[th.Tensor]:
     seen: set[int] = set()
     unique: list[th.Tensor] = []
     for param in params:

@@ -6,6 +6,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from minari import MinariDataset
+from stable_baselines3.common.preprocessing import get_action_dim, get_obs_shape
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -16,9 +17,23 @@ from sb3_moorl.offline.loading import check_action_space, check_observation_spac
 ACTION_BOUND_TOLERANCE = 1e-5
 
 
-def _storage_dtype(space: spaces.Box) -> np.dtype:
-    # Float observations are held as float32 (issue #2); integer ones (uint8 images) keep their dtype
+def _storage_dtype(space: spaces.Space) -> np.dtype:
+    # Float observations are held as float32 (issue #2); integer ones (uint8 images, Discrete, MultiDiscrete,
+    # MultiBinary) keep their dtype, as SB3's replay buffers store them (its policies one-hot / cast them)
+    assert space.dtype is not None
     return np.dtype(np.float32) if np.issubdtype(space.dtype, np.floating) else np.dtype(space.dtype)
+
+
+def _outside_space(space: spaces.Space, values: np.ndarray) -> int:
+    """Number of values of a Discrete, MultiDiscrete or MultiBinary observation outside ``space`` (0 for Box)."""
+    if isinstance(space, spaces.Discrete):
+        start, end = int(space.start), int(space.start) + int(space.n)
+        return int(np.count_nonzero((values < start) | (values >= end)))
+    if isinstance(space, spaces.MultiDiscrete):
+        return int(np.count_nonzero((values < space.start) | (values >= space.start + space.nvec)))
+    if isinstance(space, spaces.MultiBinary):
+        return int(np.count_nonzero((values != 0) & (values != 1)))
+    return 0
 
 
 class _DatasetChecker:
@@ -60,7 +75,15 @@ class OfflineBuffer:
     ``(obs[obs_index[i]], actions[i], rewards[i], obs[obs_index[i] + 1], dones[i])``.
     Terminations are the dones; truncations are not terminal (bootstrapping continues through them),
     as in SB3's replay buffer with ``handle_timeout_termination``.
-    Actions are rescaled to [-1, 1] as SB3 stores them for squashed policies (``policy.scale_action``).
+    Actions are rescaled to [-1, 1] as SB3 stores them for squashed policies (``policy.scale_action``) and
+    flattened to ``(n, action_dim)`` as SB3's replay buffer stores them. Discrete, MultiDiscrete and MultiBinary
+    observations keep their integer values, shaped as SB3's buffers shape them (``get_obs_shape``: Discrete is
+    ``(n, 1)``); the policy one-hot encodes or casts them, as for online samples.
+
+    With ``n_steps > 1`` samples are n-step transitions with the semantics of SB3's ``NStepReplayBuffer``: the
+    discounted sum of up to ``n_steps`` rewards, stopped at the first termination, truncation or episode end
+    (never across episodes), the observation and termination at that step, and ``discounts = gamma ** m`` for
+    the ``m`` rewards summed (issue #15).
 
     :param observations: all observations of all episodes, episode after episode (a dict for Dict spaces)
     :param obs_index: index in ``observations`` of each transition's observation
@@ -68,6 +91,10 @@ class OfflineBuffer:
     :param rewards: rewards, shape (n, 1)
     :param dones: terminations as 0/1 floats, shape (n, 1)
     :param dataset_id: id of the dataset it was read from
+    :param ends: for each transition, whether an n-step return stops there (termination, truncation or the last
+        step of its episode), shape (n,); needed when ``n_steps > 1``
+    :param n_steps: number of steps of the returns (1: one-step transitions, no ``discounts`` in the samples)
+    :param gamma: discount factor of the n-step returns
     """
 
     def __init__(
@@ -78,13 +105,23 @@ class OfflineBuffer:
         rewards: th.Tensor,
         dones: th.Tensor,
         dataset_id: str = "",
+        ends: th.Tensor | None = None,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ) -> None:
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be at least 1, got {n_steps}.")
+        if n_steps > 1 and ends is None:
+            raise ValueError("n-step returns (n_steps > 1) need the episode ends of the transitions (`ends`).")
         self.observations = observations
         self.obs_index = obs_index
         self.actions = actions
         self.rewards = rewards
         self.dones = dones
         self.dataset_id = dataset_id
+        self.ends = ends
+        self.n_steps = n_steps
+        self.gamma = gamma
         self.device = actions.device
 
     @property
@@ -102,6 +139,8 @@ class OfflineBuffer:
         observation_space: spaces.Space,
         action_space: spaces.Box,
         device: th.device | str = "cpu",
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ) -> "OfflineBuffer":
         """
         Read a Minari dataset into an offline buffer, after checking it against the model's spaces.
@@ -110,6 +149,8 @@ class OfflineBuffer:
         :param observation_space: the model's observation space (channel-first for images, as SB3 transposes them)
         :param action_space: the model's action space
         :param device: where the tensors live
+        :param n_steps: number of steps of the returns in the samples (SB3's ``NStepReplayBuffer`` when > 1)
+        :param gamma: discount factor of the n-step returns
         :return: the offline buffer
         """
         dataset_id = dataset_id_of(dataset)
@@ -125,12 +166,20 @@ class OfflineBuffer:
         # Box observations are handled as a Dict with one key, ""
         obs_spaces: dict[str, Any] = dict(observation_space.spaces) if is_dict else {"": observation_space}  # type: ignore[attr-defined]
         transposes = transpose if isinstance(transpose, dict) else {"": transpose}
-        observations = {key: np.empty((n_obs, *space.shape), dtype=_storage_dtype(space)) for key, space in obs_spaces.items()}
+        # Shapes as SB3's replay buffers store them: Discrete (1,), MultiDiscrete (len(nvec),)
+        obs_shapes: dict[str, tuple[int, ...]] = {key: get_obs_shape(space) for key, space in obs_spaces.items()}  # type: ignore[misc]
+        observations = {
+            key: np.empty((n_obs, *obs_shapes[key]), dtype=_storage_dtype(space)) for key, space in obs_spaces.items()
+        }
         obs_index = np.empty(n_transitions, dtype=np.int64)
-        actions = np.empty((n_transitions, *action_space.shape), dtype=np.float32)
+        # Actions flattened to (n, action_dim), as SB3's ReplayBuffer stores them (issue #15: Box of shape (2, 2))
+        action_dim = get_action_dim(action_space)
+        actions = np.empty((n_transitions, action_dim), dtype=np.float32)
         rewards = np.empty((n_transitions, 1), dtype=np.float32)
         dones = np.empty((n_transitions, 1), dtype=np.float32)
-        low, high = action_space.low.astype(np.float64), action_space.high.astype(np.float64)
+        ends = np.empty(n_transitions, dtype=bool)
+        low = action_space.low.astype(np.float64).reshape(-1)
+        high = action_space.high.astype(np.float64).reshape(-1)
 
         obs_pos, step_pos = 0, 0
         for episode in dataset.iterate_episodes():
@@ -142,11 +191,17 @@ class OfflineBuffer:
                 if len(values) != length + 1:
                     checker.add(f"episode {episode.id}: {len(values)} observations for {length} steps (Minari stores T + 1)")
                     continue
-                checker.non_finite(f"observations{'[' + key + ']' if key else ''}", values, episode.id)
+                name = f"observations{'[' + key + ']' if key else ''}"
+                checker.non_finite(name, values, episode.id)
                 if transposes[key]:
                     values = np.moveaxis(values, -1, 1)  # (T+1, H, W, C) -> (T+1, C, H, W), as VecTransposeImage
+                elif not isinstance(obs_spaces[key], spaces.Box):
+                    n_outside = _outside_space(obs_spaces[key], values)
+                    if n_outside:
+                        checker.add(f"episode {episode.id}: {n_outside} values of {name} outside {obs_spaces[key]}")
+                    values = np.asarray(values).reshape(length + 1, *obs_shapes[key])
                 observations[key][obs_pos : obs_pos + length + 1] = values
-            episode_actions = np.asarray(episode.actions, dtype=np.float64)
+            episode_actions = np.asarray(episode.actions, dtype=np.float64).reshape(length, action_dim)
             checker.non_finite("actions", episode_actions, episode.id)
             checker.non_finite("rewards", np.asarray(episode.rewards), episode.id)
             out_of_bounds = (episode_actions < low - ACTION_BOUND_TOLERANCE) | (
@@ -161,6 +216,10 @@ class OfflineBuffer:
             actions[step_pos : step_pos + length] = 2.0 * (episode_actions - low) / (high - low) - 1.0
             rewards[step_pos : step_pos + length, 0] = episode.rewards
             dones[step_pos : step_pos + length, 0] = episode.terminations
+            # n-step returns stop at terminations, truncations and the episode's end (SB3's NStepReplayBuffer)
+            ends[step_pos : step_pos + length] = np.logical_or(episode.terminations, episode.truncations)
+            if length:
+                ends[step_pos + length - 1] = True
             obs_index[step_pos : step_pos + length] = np.arange(obs_pos, obs_pos + length)
             obs_pos += length + 1
             step_pos += length
@@ -180,6 +239,9 @@ class OfflineBuffer:
             rewards=to_tensor(rewards),
             dones=to_tensor(dones),
             dataset_id=dataset_id,
+            ends=to_tensor(ends),
+            n_steps=n_steps,
+            gamma=gamma,
         )
 
     def _gather_observations(self, index: th.Tensor) -> TensorOrDict:
@@ -194,9 +256,21 @@ class OfflineBuffer:
         :param batch_size: number of transitions
         :param env: the VecNormalize wrapper of the online environment, if any: its statistics
             normalize offline samples as they normalize online ones
-        :return: replay samples, as SB3's replay buffers return them
+        :return: replay samples, as SB3's replay buffers return them (with ``discounts`` when ``n_steps > 1``)
         """
         index = th.randint(self.size, (batch_size,), device=self.device)
+        return self._get_samples(index, env)
+
+    def _get_samples(self, index: th.Tensor, env: VecNormalize | None = None) -> Samples:
+        """
+        The samples of the transitions ``index`` (one-step, or n-step when ``n_steps > 1``).
+
+        :param index: indices of the transitions, shape (batch,)
+        :param env: the VecNormalize wrapper of the online environment, if any
+        :return: replay samples
+        """
+        if self.n_steps > 1:
+            return self._get_n_step_samples(index, env)
         obs_index = self.obs_index[index]
         observations = self._gather_observations(obs_index)
         next_observations = self._gather_observations(obs_index + 1)
@@ -212,6 +286,39 @@ class OfflineBuffer:
             next_observations=next_observations,  # type: ignore[arg-type]
             dones=self.dones[index],
             rewards=rewards,
+        )
+
+    def _get_n_step_samples(self, index: th.Tensor, env: VecNormalize | None = None) -> Samples:
+        """N-step samples, as SB3's ``NStepReplayBuffer._get_samples`` computes them."""
+        assert self.ends is not None
+        steps = th.arange(self.n_steps, device=self.device)
+        # Every episode's last transition is an end, so clamping at the buffer's end never crosses an episode
+        sequence = (index[:, None] + steps).clamp_(max=self.size - 1)  # (batch, n_steps)
+        ends = self.ends[sequence]
+        ends[:, -1] = True  # no end within n steps: the full sequence
+        end_step = ends.to(th.uint8).argmax(dim=1)  # the first end (inclusive)
+        mask = steps[None, :] <= end_step[:, None]
+        rewards = self.rewards[sequence, 0]
+        if env is not None:
+            rewards = self._normalize_reward(rewards, env)
+        step_discounts = self.gamma ** steps.to(th.float32)
+        n_step_returns = (rewards * step_discounts * mask).sum(dim=1, keepdim=True)
+        # gamma ** m for the m rewards summed: the discount of the bootstrapped value
+        discounts = self.gamma ** mask.sum(dim=1, keepdim=True).to(th.float32)
+        last = index + end_step
+        observations = self._gather_observations(self.obs_index[index])
+        next_observations = self._gather_observations(self.obs_index[last] + 1)
+        if env is not None:
+            observations = self._normalize_obs(observations, env)
+            next_observations = self._normalize_obs(next_observations, env)
+        samples_class = DictReplayBufferSamples if isinstance(observations, dict) else ReplayBufferSamples
+        return samples_class(
+            observations=observations,  # type: ignore[arg-type]
+            actions=self.actions[index],
+            next_observations=next_observations,  # type: ignore[arg-type]
+            dones=self.dones[last],  # terminations only: a truncation is bootstrapped
+            rewards=n_step_returns,
+            discounts=discounts,
         )
 
     def _normalize_obs(self, obs: TensorOrDict, env: VecNormalize) -> TensorOrDict:

@@ -1,39 +1,98 @@
 """Finding a Minari dataset and checking it against the environment the model trains in."""
 
 import os
+from collections.abc import Sequence
 
 import minari
 import numpy as np
 from gymnasium import spaces
 from minari import MinariDataset
+from minari.storage.datasets_root_dir import get_dataset_path
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecTransposeImage
 
+# Observation spaces SB3's replay buffers store and its policies preprocess (one-hot / float), besides Box
+DISCRETE_OBSERVATION_SPACES = (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 
-def load_minari_dataset(dataset_id: str, download: bool = False) -> MinariDataset:
+_OFFLINE_WAYS = (
+    "point the MINARI_DATASETS_PATH environment variable at a folder that holds the dataset, "
+    "or build one locally with `python -m sb3_moorl.datasets collect ...`"
+)
+
+
+def _store_path() -> str:
+    return os.environ.get("MINARI_DATASETS_PATH", os.path.join("~", ".minari", "datasets"))
+
+
+def load_minari_dataset(
+    dataset_id: str, download: bool = False, episode_indices: Sequence[int] | None = None
+) -> MinariDataset:
     """
     Load a Minari dataset from the local Minari store.
 
     :param dataset_id: Minari dataset id, e.g. ``"mujoco/hopper/medium-v0"``
     :param download: Download the dataset from Minari's remote when it is not stored locally.
         Off by default: nothing is downloaded unless asked for.
+    :param episode_indices: only these episodes of the dataset, in this order (a subset, as
+        ``minari.split_dataset`` or ``dataset.filter_episodes`` make them); None: all of them
     :return: the dataset handle (reads metadata only, no transitions)
     """
+    if download and not (get_dataset_path(dataset_id) / "data").exists():
+        try:
+            minari.download_dataset(dataset_id)
+        except ValueError:
+            raise  # Minari's own messages: no such dataset or version on the remote
+        except Exception as error:
+            # Without network, Minari's remote client ends in a raw connection error (issue #15)
+            raise ConnectionError(
+                f"Could not download offline dataset '{dataset_id}' from Minari's remote "
+                f"({type(error).__name__}: {error}). Without network: copy the dataset into the local Minari store "
+                f"({_store_path()}) and train with `download_dataset=False`, {_OFFLINE_WAYS}."
+            ) from error
     try:
-        return minari.load_dataset(dataset_id, download=download)
+        dataset = minari.load_dataset(dataset_id)
     except FileNotFoundError as error:
-        store = os.environ.get("MINARI_DATASETS_PATH", os.path.join("~", ".minari", "datasets"))
         raise FileNotFoundError(
-            f"Offline dataset '{dataset_id}' is not in the local Minari store ({store}). "
+            f"Offline dataset '{dataset_id}' is not in the local Minari store ({_store_path()}). "
             f"Download it with `minari download {dataset_id}` (or pass `download_dataset=True`), "
-            "point the MINARI_DATASETS_PATH environment variable at the folder that holds it, "
-            "or build one locally with `python -m sb3_moorl.datasets collect ...`."
+            f"{_OFFLINE_WAYS}."
         ) from error
+    if episode_indices is None:
+        return dataset
+    indices = np.asarray(episode_indices, dtype=np.int64)
+    n_stored = dataset.storage.total_episodes
+    if indices.size and (indices.min() < 0 or indices.max() >= n_stored):
+        raise ValueError(
+            f"The model was trained on {indices.size} episodes of offline dataset '{dataset_id}', up to episode "
+            f"{int(indices.max())}, but the stored dataset has {n_stored} episodes: it is not the dataset the model "
+            "was trained with. Re-attach that dataset with `model.set_offline_dataset(dataset)` "
+            "(or `MOORL.load(path, offline_dataset=dataset)`)."
+        )
+    return MinariDataset(dataset.storage, episode_indices=indices)
 
 
 def dataset_id_of(dataset: MinariDataset) -> str:
     """The id under which a dataset is stored."""
     return dataset.spec.dataset_id
+
+
+def dataset_episodes_of(dataset: MinariDataset) -> list[int] | None:
+    """
+    The episodes of its stored dataset that ``dataset`` holds, when it is a subset (issue #15).
+
+    :param dataset: a Minari dataset, possibly from ``minari.split_dataset`` or ``dataset.filter_episodes``
+    :return: the episode indices in the dataset's order, or None when it is the whole stored dataset in stored order
+    """
+    indices = np.asarray(dataset.episode_indices)
+    if np.array_equal(indices, np.arange(dataset.storage.total_episodes)):
+        return None
+    return [int(index) for index in indices]
+
+
+def is_in_store(dataset: MinariDataset) -> bool:
+    """Whether loading ``dataset``'s id from the local Minari store opens the files ``dataset`` reads."""
+    stored = os.path.join(get_dataset_path(dataset_id_of(dataset)), "data")
+    return os.path.realpath(dataset.spec.data_path) == os.path.realpath(stored)
 
 
 def _describe(space: spaces.Space) -> str:
@@ -42,18 +101,40 @@ def _describe(space: spaces.Space) -> str:
     return repr(space)
 
 
-def _box_layout(dataset_space: spaces.Box, model_space: spaces.Box, name: str, dataset_id: str) -> bool:
-    """Check one Box observation space; return True when channel-last images must be transposed."""
-    if dataset_space.shape == model_space.shape:
-        return False
-    # SB3 wraps channel-last image envs in VecTransposeImage: the model sees (C, H, W)
-    if is_image_space(dataset_space, check_channels=False) and VecTransposeImage.transpose_space(dataset_space) == model_space:
-        return True
-    raise ValueError(
-        f"Observation space mismatch for '{name}': dataset '{dataset_id}' has {_describe(dataset_space)}, "
+def _mismatch(dataset_space: spaces.Space, model_space: spaces.Space, name: str, dataset_id: str) -> ValueError:
+    where = f" for '{name}'" if name else ""
+    return ValueError(
+        f"Observation space mismatch{where}: dataset '{dataset_id}' has {_describe(dataset_space)}, "
         f"the environment has {_describe(model_space)}. Use the environment the dataset was collected in "
         "(`dataset.recover_environment()`), or a dataset collected in this environment."
     )
+
+
+def _leaf_layout(dataset_space: spaces.Space, model_space: spaces.Space, name: str, dataset_id: str) -> bool:
+    """Check one non-Dict observation space; return True when channel-last images must be transposed."""
+    supported = (spaces.Box, *DISCRETE_OBSERVATION_SPACES)
+    if not isinstance(model_space, supported) or not isinstance(dataset_space, supported):
+        unsupported = model_space if not isinstance(model_space, supported) else dataset_space
+        where = f" '{name}'" if name else ""
+        raise ValueError(
+            f"Observation space{where} {_describe(unsupported)} (dataset '{dataset_id}') is not supported. MOORL "
+            "supports the observation spaces of SB3's SAC: Box (MlpPolicy, CnnPolicy), Discrete, MultiDiscrete, "
+            "MultiBinary (MlpPolicy), and a Dict of them (MultiInputPolicy)."
+        )
+    if isinstance(model_space, spaces.Box) and isinstance(dataset_space, spaces.Box):
+        if dataset_space.shape == model_space.shape:
+            return False
+        # SB3 wraps channel-last image envs in VecTransposeImage: the model sees (C, H, W)
+        if (
+            is_image_space(dataset_space, check_channels=False)
+            and VecTransposeImage.transpose_space(dataset_space) == model_space
+        ):
+            return True
+        raise _mismatch(dataset_space, model_space, name or "observation", dataset_id)
+    # Discrete, MultiDiscrete, MultiBinary: the same space (sizes, and starts for Discrete / MultiDiscrete)
+    if dataset_space != model_space:
+        raise _mismatch(dataset_space, model_space, name, dataset_id)
+    return False
 
 
 def check_observation_space(dataset_space: spaces.Space, model_space: spaces.Space, dataset_id: str) -> bool | dict[str, bool]:
@@ -77,17 +158,8 @@ def check_observation_space(dataset_space: spaces.Space, model_space: spaces.Spa
                 f"Observation keys mismatch: dataset '{dataset_id}' has keys {sorted(dataset_space.spaces)}, "
                 f"the environment has keys {sorted(model_space.spaces)}."
             )
-        return {
-            key: _box_layout(dataset_space[key], model_space[key], key, dataset_id)  # type: ignore[arg-type]
-            for key in model_space.spaces
-        }
-    if not isinstance(model_space, spaces.Box) or not isinstance(dataset_space, spaces.Box):
-        raise ValueError(
-            f"Observation space mismatch: dataset '{dataset_id}' has {_describe(dataset_space)}, "
-            f"the environment has {_describe(model_space)}. MOORL supports Box observations (MlpPolicy, CnnPolicy) and "
-            "Dict-of-Box observations (MultiInputPolicy, with an environment that has the dataset's Dict space)."
-        )
-    return _box_layout(dataset_space, model_space, "observation", dataset_id)
+        return {key: _leaf_layout(dataset_space[key], model_space[key], key, dataset_id) for key in model_space.spaces}
+    return _leaf_layout(dataset_space, model_space, "", dataset_id)
 
 
 def check_action_space(dataset_space: spaces.Space, model_space: spaces.Space, dataset_id: str) -> None:
