@@ -81,7 +81,8 @@ METHODS: dict[str, dict[str, Any]] = {
     # Investigation of where MOORL loses to symmetric sampling (not in the default grid)
     "alternate": dict(meta_update=False),  # one buffer per iteration, no meta-update: isolates the buffer choice
     "moorl-symmetric": dict(sampling_mode="symmetric"),  # meta-update on mixed batches: isolates the meta-update
-    "moorl-adam": dict(meta_optimizer="adam"),  # the paper's literal form: Adam on the pseudo-gradient, lr 3e-4 -> 0
+    # the paper's literal form: Adam on the pseudo-gradient, lr 3e-4 -> 0
+    "moorl-adam": dict(meta_optimizer_class="torch.optim.Adam", meta_learning_rate="lin_3e-4"),
     "moorl-meta-target": dict(target_update_source="meta"),
     # constant Reptile step at the mean of the default 1 -> 0 anneal: the same total meta step, none of it withheld
     # until the end (isolates the anneal from the meta-update itself)
@@ -91,6 +92,21 @@ METHODS: dict[str, dict[str, Any]] = {
     # whose code path is bit-identical to the old one (checked on the same seed).
     "offline-then-online": dict(meta_update=False, sampling_mode="offline_then_online"),
     "moorl-offline-then-online": dict(sampling_mode="offline_then_online"),
+    # Issue #18 screening (hopper-medium and halfcheetah-medium, 2 seeds): a meta step that earns its keep?
+    # 2. Lookahead-style compensation: half the meta step, twice the inner learning rate, the temperature's unchanged
+    "moorl-lookahead": dict(meta_learning_rate=0.5, learning_rate=6e-4, ent_coef_learning_rate=3e-4),
+    # 3. Meta-update of the critic only (the actor takes the adapted weights), and of the actor only as the control
+    "moorl-critic-meta": dict(meta_update_networks="critic"),
+    "moorl-actor-meta": dict(meta_update_networks="actor"),
+    # 4. The paper's literal Adam form at K x 3e-4, constant and on the paper horizon
+    "moorl-adam-1.2e-3": dict(meta_optimizer_class="torch.optim.Adam", meta_learning_rate=1.2e-3),
+    "moorl-adam-1.2e-3-paper-horizon": dict(
+        meta_optimizer_class="torch.optim.Adam", meta_learning_rate="lin_1.2e-3", meta_horizon=300_000
+    ),
+    # 5. A cross-buffer inner loop: the meta-update on per-batch mixed batches, on the paper horizon
+    "moorl-symmetric-paper-horizon": dict(sampling_mode="symmetric", meta_horizon=300_000),
+    # 6. Control: no meta-update, one buffer per iteration, half the learning rate (is the meta step a lr cut?)
+    "alternate-lr-1.5e-4": dict(meta_update=False, learning_rate=1.5e-4),
 }
 MAIN_METHODS = ("sac", "symmetric", "moorl", "moorl-paper-horizon")
 ABLATION_TASK = "hopper-medium"
@@ -187,10 +203,11 @@ def run_cell(
     if checkpoint_freq and checkpoint_freq % task.eval_freq:
         raise ValueError(f"checkpoint_freq ({checkpoint_freq}) must be a multiple of eval_freq ({task.eval_freq})")
     use_offline = options.pop("offline", True)
-    if options.pop("meta_optimizer", None) == "adam":
-        from stable_baselines3.common.utils import LinearSchedule
+    # Strings as in the YAML files (`meta_learning_rate: lin_1.2e-3`, `meta_optimizer_class: torch.optim.Adam`),
+    # so that a cell's file records its options as written
+    from sb3_moorl.zoo.hyperparams import constructor_hyperparams
 
-        options.update(meta_optimizer_class=th.optim.Adam, meta_learning_rate=LinearSchedule(3e-4, 0.0, 1.0))
+    model_options = constructor_hyperparams(dict(options))
     ref_min, ref_max = get_reference_scores(task.dataset_id)
     folder = checkpoint_folder(task_name, method, seed)
     checkpoint = read_checkpoint(folder)
@@ -202,7 +219,7 @@ def run_cell(
             seed=seed,
             verbose=0,
             **task.kwargs,
-            **options,
+            **model_options,
         )
     else:
         # The saved model holds num_timesteps and the meta step's horizon; the replay buffer is saved beside it

@@ -22,6 +22,14 @@ LABELS = {
     # Issue #14: what "symmetric" measured before it mixed every batch (2 pure offline, then 2 pure online batches)
     "offline-then-online": "SAC, 2 offline then 2 online batches per iteration",
     "moorl-offline-then-online": "MOORL, 2 offline then 2 online batches per iteration",
+    # Issue #18 screening
+    "moorl-lookahead": "MOORL, meta step 0.5, inner lr 6e-4 (Lookahead-style)",
+    "moorl-critic-meta": "MOORL, meta-update of the critic only",
+    "moorl-actor-meta": "MOORL, meta-update of the actor only",
+    "moorl-adam-1.2e-3": "MOORL, Adam meta-optimizer, lr 1.2e-3",
+    "moorl-adam-1.2e-3-paper-horizon": "MOORL, Adam meta-optimizer, lr 1.2e-3 -> 0 over 300K",
+    "moorl-symmetric-paper-horizon": "MOORL on symmetric batches, paper horizon",
+    "alternate-lr-1.5e-4": "SAC, one buffer per iteration, lr 1.5e-4",
 }
 
 # The differences of the main tables: (method, baseline, column title), shown where both methods are in the grid

@@ -41,3 +41,25 @@ def test_one_command_per_missing_cell(tmp_path):
         assert help_run.returncode == 0 and "--task" in help_run.stdout, help_run.stderr
     bad = subprocess.run([sys.executable, SCRIPT, "cell", "--task", "nowhere", "--help"], capture_output=True, cwd=REPO)
     assert bad.returncode != 0
+
+
+def test_every_method_builds_and_records_its_options():
+    """Each method of the grid (screening variants included) is a valid MOORL setting, recorded as JSON."""
+    import json
+
+    sys.path.insert(0, os.path.join(REPO, "benchmarks"))
+    import learning  # type: ignore[import-not-found]
+    import learning_report  # type: ignore[import-not-found]
+
+    from sb3_moorl import MOORL
+    from sb3_moorl.zoo.hyperparams import constructor_hyperparams
+
+    for method, options in learning.METHODS.items():
+        assert method in learning_report.LABELS, method
+        options = dict(options)
+        options.pop("offline", None)
+        json.dumps(options)  # what the cell file records
+        model = MOORL("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), **constructor_hyperparams(dict(options)))
+        for name, value in options.items():
+            if not isinstance(value, str):
+                assert getattr(model, name) == value, (method, name)

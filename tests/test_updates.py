@@ -140,3 +140,56 @@ def test_inner_steps_count_and_meta_lr_schedule(pendulum_dataset):
     assert model.meta_lr_schedule(1.0) == 1.0 and model.meta_lr_schedule(0.0) == 0.0
     model = MOORL("MlpPolicy", "Pendulum-v1", meta_learning_rate=ConstantSchedule(0.5), learning_starts=0)
     assert model.meta_lr_schedule(0.1) == 0.5
+
+
+@pytest.mark.parametrize("networks", ["critic", "actor"])
+def test_meta_update_of_one_network(pendulum_dataset, networks):
+    """Issue #18: the Reptile step moves one network; the other takes the adapted weights."""
+    model = MOORL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        pendulum_dataset,
+        batch_size=8,
+        learning_starts=0,
+        meta_learning_rate=0.3,
+        meta_update_networks=networks,
+        seed=0,
+    )
+    model.learn(10)
+    policy = model.policy
+    other = "actor" if networks == "critic" else "critic"
+    meta_before = [p.detach().clone() for p in policy.meta_parameters(networks)]
+    model.train(gradient_steps=1, batch_size=8)
+    for before, after, inner in zip(
+        meta_before, policy.meta_parameters(networks), policy.inner_parameters(networks), strict=True
+    ):
+        th.testing.assert_close(after, before + 0.3 * (inner - before), rtol=1e-5, atol=1e-6)
+    for meta, inner in zip(policy.meta_parameters(other), policy.inner_parameters(other), strict=True):
+        assert th.equal(meta, inner)
+    # the two sets split the parameters, and the meta optimizer holds only the interpolated ones
+    assert len(policy.meta_parameters(networks)) + len(policy.meta_parameters(other)) == len(policy.meta_parameters())
+    assert model.meta_optimizer is not None
+    assert {id(p) for p in model.meta_optimizer.param_groups[0]["params"]} == {id(p) for p in policy.meta_parameters(networks)}
+
+
+def test_meta_update_networks_with_shared_features_extractor():
+    model = MOORL("MlpPolicy", "Pendulum-v1", meta_update_networks="critic", policy_kwargs=dict(share_features_extractor=True))
+    extractor = {id(p) for p in model.actor.features_extractor.parameters()}
+    # the shared features extractor is trained by the actor loss: it goes with the actor
+    assert not extractor & {id(p) for p in model.policy.meta_parameters("critic")}
+    with pytest.raises(ValueError, match="meta_update_networks"):
+        MOORL("MlpPolicy", "Pendulum-v1", meta_update_networks="both")  # type: ignore[arg-type]
+
+
+def test_ent_coef_learning_rate(pendulum_dataset):
+    model = MOORL(
+        "MlpPolicy", "Pendulum-v1", pendulum_dataset, learning_rate=6e-4, ent_coef_learning_rate=3e-4, learning_starts=0
+    )
+    model.learn(5)
+    assert model.ent_coef_optimizer is not None
+    assert model.ent_coef_optimizer.param_groups[0]["lr"] == 3e-4
+    assert model.actor.optimizer.param_groups[0]["lr"] == 6e-4 == model.critic.optimizer.param_groups[0]["lr"]
+    # None: the temperature follows learning_rate, as in SAC
+    model = MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, learning_rate=6e-4, learning_starts=0)
+    model.learn(5)
+    assert model.ent_coef_optimizer is not None and model.ent_coef_optimizer.param_groups[0]["lr"] == 6e-4

@@ -40,6 +40,7 @@ SelfMOORL = TypeVar("SelfMOORL", bound="MOORL")
 SamplingMode = Literal["pick_buffer", "symmetric", "offline_then_online"]
 SAMPLING_MODES = ("pick_buffer", "symmetric", "offline_then_online")
 TargetUpdateSource = Literal["inner", "meta"]
+MetaUpdateNetworks = Literal["actor_critic", "critic", "actor"]
 
 _N_STEP_SHIFT_ERROR = (
     "reward_shift with n-step returns (n_steps > 1) needs gamma < 1: the shift of each reward summed in a return is "
@@ -127,6 +128,9 @@ class MOORL(OffPolicyAlgorithm):
         n-step returns (stopped at terminations, truncations and episode ends) on the offline buffer
     :param ent_coef: Entropy regularization coefficient (the paper's alpha). Set it to 'auto' to learn it
         automatically (initial value 1.0, the paper's) and 'auto_0.1' for using 0.1 as initial value
+    :param ent_coef_learning_rate: learning rate of the entropy temperature's optimizer, a float or a schedule of
+        the progress remaining; None: ``learning_rate``, as in SAC (issue #18: a faster inner learning rate without
+        a faster temperature)
     :param target_update_interval: update the target network every ``target_update_interval`` inner gradient steps
         (``_n_inner_updates``; meta-iterations, ``_n_updates``, when ``target_update_source="meta"``)
     :param target_entropy: target entropy when learning ``ent_coef``; 'auto' is the paper's ``-dim(A) / 2``
@@ -148,6 +152,9 @@ class MOORL(OffPolicyAlgorithm):
         when the run is longer than its first ``learn()`` (e.g. 300_000, the paper's run, in a 30K-step budget).
         Past the horizon the step stays at the schedule's final value (0 by default: a warning says so). The inner
         optimizers' ``learning_rate`` schedule keeps SB3's meaning (the progress of the current ``learn()``)
+    :param meta_update_networks: the networks the Reptile meta-update moves: "actor_critic" (Algorithm 1),
+        "critic" or "actor"; the other one takes the adapted weights, as with ``meta_update=False`` (issue #18:
+        the paper's stability claim is about the meta Q-function). A shared features extractor goes with the actor
     :param meta_optimizer_class: optimizer that receives the pseudo-gradient ``meta - adapted``: ``th.optim.SGD``
         (Reptile's interpolation, the default) or ``th.optim.Adam`` (the paper's form)
     :param meta_optimizer_kwargs: extra arguments of the meta optimizer (excluding the learning rate)
@@ -211,6 +218,7 @@ class MOORL(OffPolicyAlgorithm):
         optimize_memory_usage: bool = False,
         n_steps: int = 1,
         ent_coef: str | float = "auto",
+        ent_coef_learning_rate: float | Schedule | None = None,
         target_update_interval: int = 1,
         target_entropy: str | float = "auto",
         use_sde: bool = False,
@@ -220,6 +228,7 @@ class MOORL(OffPolicyAlgorithm):
         meta_update: bool = True,
         meta_learning_rate: float | Schedule | None = None,
         meta_horizon: int | None = None,
+        meta_update_networks: MetaUpdateNetworks = "actor_critic",
         meta_optimizer_class: type[th.optim.Optimizer] = th.optim.SGD,
         meta_optimizer_kwargs: dict[str, Any] | None = None,
         sampling_mode: SamplingMode = "pick_buffer",
@@ -282,6 +291,7 @@ class MOORL(OffPolicyAlgorithm):
         self.target_entropy = target_entropy
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef = ent_coef
+        self.ent_coef_learning_rate = ent_coef_learning_rate
         self.target_update_interval = target_update_interval
         self.ent_coef_optimizer: th.optim.Adam | None = None
 
@@ -290,6 +300,7 @@ class MOORL(OffPolicyAlgorithm):
         # Reptile's schedule: the meta step size goes linearly from 1 to 0 with the fraction of training done
         self.meta_learning_rate = LinearSchedule(1.0, 0.0, 1.0) if meta_learning_rate is None else meta_learning_rate
         self.meta_horizon = meta_horizon
+        self.meta_update_networks = meta_update_networks
         # The total of the run's first learn() call, the horizon when meta_horizon is None (issue #14)
         self._first_learn_total: int | None = None
         self._in_learn = False
@@ -319,6 +330,10 @@ class MOORL(OffPolicyAlgorithm):
             raise ValueError(f"inner_steps must be at least 1, got {self.inner_steps}.")
         if self.sampling_mode not in SAMPLING_MODES:
             raise ValueError(f"sampling_mode must be one of {SAMPLING_MODES}, got {self.sampling_mode!r}.")
+        if self.meta_update_networks not in ("actor_critic", "critic", "actor"):
+            raise ValueError(
+                f"meta_update_networks must be 'actor_critic', 'critic' or 'actor', got {self.meta_update_networks!r}."
+            )
         if self.meta_horizon is not None and self.meta_horizon < 1:
             raise ValueError(f"meta_horizon must be a positive number of environment steps or None, got {self.meta_horizon}.")
         if self.target_update_source not in ("inner", "meta"):
@@ -359,8 +374,11 @@ class MOORL(OffPolicyAlgorithm):
                 assert init_value > 0.0, "The initial value of ent_coef must be greater than 0"
             # Optimize the log of the entropy coeff, see https://github.com/rail-berkeley/softlearning/issues/37
             self.log_ent_coef = th.log(th.ones(1, device=self.device) * init_value).requires_grad_(True)
+            self.ent_coef_lr_schedule = (
+                self.lr_schedule if self.ent_coef_learning_rate is None else FloatSchedule(self.ent_coef_learning_rate)
+            )
             self.ent_coef_optimizer = th.optim.Adam(
-                [self.log_ent_coef], lr=self.lr_schedule(1), **fast_optimizer_kwargs(self.device)
+                [self.log_ent_coef], lr=self.ent_coef_lr_schedule(1), **fast_optimizer_kwargs(self.device)
             )
         else:
             self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
@@ -373,8 +391,14 @@ class MOORL(OffPolicyAlgorithm):
         self._target_source_params: list[th.Tensor] = list(
             (self.inner_critic if self.target_update_source == "inner" else self.critic).parameters()
         )
+        # The parameters the Reptile step moves, and those that take the adapted weights (meta_update_networks)
+        other = {"actor_critic": None, "critic": "actor", "actor": "critic"}[self.meta_update_networks]
+        self._reptile_meta_params = self.policy.meta_parameters(self.meta_update_networks)
+        self._reptile_inner_params = self.policy.inner_parameters(self.meta_update_networks)
+        self._copied_meta_params = [] if other is None else self.policy.meta_parameters(other)
+        self._copied_inner_params = [] if other is None else self.policy.inner_parameters(other)
         self.meta_optimizer = self.meta_optimizer_class(
-            self._meta_params,
+            self._reptile_meta_params,
             lr=self.meta_lr_schedule(1),  # type: ignore[call-arg]
             **{**fast_optimizer_kwargs(self.device, self.meta_optimizer_class), **self.meta_optimizer_kwargs},
         )
@@ -652,9 +676,13 @@ class MOORL(OffPolicyAlgorithm):
         assert self.meta_optimizer is not None
         self.policy.set_training_mode(True)
         inner_optimizers = [self.inner_actor.optimizer, self.inner_critic.optimizer]
-        if self.ent_coef_optimizer is not None:
+        if self.ent_coef_optimizer is not None and self.ent_coef_learning_rate is None:
             inner_optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(inner_optimizers)
+        if self.ent_coef_optimizer is not None and self.ent_coef_learning_rate is not None:
+            ent_coef_lr = self.ent_coef_lr_schedule(self._current_progress_remaining)
+            update_learning_rate(self.ent_coef_optimizer, ent_coef_lr)
+            self.logger.record("train/ent_coef_learning_rate", ent_coef_lr)
         meta_lr = self.meta_lr_schedule(self._meta_progress_remaining())
         update_learning_rate(self.meta_optimizer, meta_lr)
         self._warn_if_meta_step_is_zero(meta_lr)
@@ -677,7 +705,9 @@ class MOORL(OffPolicyAlgorithm):
                     self._update_target()
             # Outer loop: the Reptile meta-update
             if self.meta_update:
-                reptile_update(self._meta_params, self._inner_params, self.meta_optimizer)
+                reptile_update(self._reptile_meta_params, self._reptile_inner_params, self.meta_optimizer)
+                if self._copied_meta_params:
+                    copy_parameters(self._copied_meta_params, self._copied_inner_params)
             else:
                 copy_parameters(self._meta_params, self._inner_params)
             if self._meta_buffers:
@@ -770,6 +800,10 @@ class MOORL(OffPolicyAlgorithm):
             "_offline_dataset",
             "_meta_params",
             "_inner_params",
+            "_reptile_meta_params",
+            "_reptile_inner_params",
+            "_copied_meta_params",
+            "_copied_inner_params",
             "_inner_critic_params",
             "_target_params",
             "_target_source_params",

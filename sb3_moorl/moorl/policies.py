@@ -95,13 +95,29 @@ class MOORLPolicy(SACPolicy):
             if not (self.share_features_extractor and name.startswith("features_extractor"))
         ]
 
-    def meta_parameters(self) -> list[th.Tensor]:
-        """Meta parameters of actor and critic, each once (a shared features extractor appears once)."""
-        return _unique(list(self.actor.parameters()) + list(self.critic.parameters()))
+    def meta_parameters(self, networks: str = "actor_critic") -> list[th.Tensor]:
+        """
+        Meta parameters of actor and critic, each once (a shared features extractor appears once).
 
-    def inner_parameters(self) -> list[th.Tensor]:
+        :param networks: "actor_critic" (all of them), "actor" (with a shared features extractor, which the actor
+            loss trains) or "critic" (without it)
+        """
+        return self._select_parameters(self.actor, self.critic, networks)
+
+    def inner_parameters(self, networks: str = "actor_critic") -> list[th.Tensor]:
         """Inner parameters, in the same order as :meth:`meta_parameters`."""
-        return _unique(list(self.inner_actor.parameters()) + list(self.inner_critic.parameters()))
+        return self._select_parameters(self.inner_actor, self.inner_critic, networks)
+
+    def _select_parameters(self, actor: Actor, critic: ContinuousCritic, networks: str) -> list[th.Tensor]:
+        actor_params, all_params = list(actor.parameters()), _unique(list(actor.parameters()) + list(critic.parameters()))
+        if networks == "actor_critic":
+            return all_params
+        actor_ids = {id(param) for param in actor_params}
+        if networks == "actor":
+            return [param for param in all_params if id(param) in actor_ids]
+        if networks == "critic":
+            return [param for param in all_params if id(param) not in actor_ids]
+        raise ValueError(f"networks must be 'actor_critic', 'actor' or 'critic', got {networks!r}")
 
     def meta_buffers(self) -> list[th.Tensor]:
         """Buffers (BatchNorm running statistics) of the meta actor and critic, each once."""
