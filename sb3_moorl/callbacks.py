@@ -6,29 +6,16 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import ArrayLike
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_moorl.datasets.scoring import get_reference_scores, normalized_score
 
 if TYPE_CHECKING:
     import minari
 
-
-def get_reference_scores(dataset: minari.MinariDataset | str) -> tuple[float, float]:
-    """
-    Read the D4RL reference scores (``ref_min_score``, ``ref_max_score``) of a Minari dataset.
-
-    :param dataset: A Minari dataset or a local dataset id
-    :return: ``(ref_min_score, ref_max_score)``
-    """
-    import minari
-
-    if isinstance(dataset, str):
-        dataset = minari.load_dataset(dataset)
-    metadata = dataset.storage.metadata
-    ref_min, ref_max = metadata.get("ref_min_score"), metadata.get("ref_max_score")
-    if ref_min is None or ref_max is None:
-        raise ValueError(f"Dataset {dataset.id!r} has no reference scores (ref_min_score / ref_max_score in its metadata)")
-    return float(ref_min), float(ref_max)
+__all__ = ["NormalizedScoreEvalCallback", "get_reference_scores"]
 
 
 class NormalizedScoreEvalCallback(EvalCallback):
@@ -114,12 +101,12 @@ class NormalizedScoreEvalCallback(EvalCallback):
         self._success_seen: dict[int, bool] = {}
         self._episode_rewards: list[float] = []
 
-    def normalize(self, returns: float | np.ndarray) -> np.ndarray:
+    def normalize(self, returns: ArrayLike) -> np.ndarray:
         """
         :param returns: Episode return(s)
         :return: The D4RL normalised score(s), x100
         """
-        return 100.0 * (np.asarray(returns, dtype=np.float64) - self.ref_min_score) / (self.ref_max_score - self.ref_min_score)
+        return normalized_score(returns, self.ref_min_score, self.ref_max_score)
 
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         info = locals_["info"]

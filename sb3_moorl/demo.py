@@ -22,7 +22,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_moorl import MOORL
-from sb3_moorl.datasets import Teacher, collect_dataset
+from sb3_moorl.datasets import Teacher, collect_dataset, get_reference_scores, normalized_score
 
 
 class PendulumSwingUp(Teacher):
@@ -74,7 +74,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         ref_random_episodes=20,
         overwrite=True,
     )
-    ref_min, ref_max = dataset.storage.metadata["ref_min_score"], dataset.storage.metadata["ref_max_score"]
+    ref_min, ref_max = get_reference_scores(dataset)
 
     print(f"\n== 2. MOORL, {args.timesteps} steps (K = 4 inner SAC steps + 1 Reptile meta-update per step)")
     model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=dataset_id, seed=args.seed, verbose=0)
@@ -86,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     eval_env = Monitor(gym.make("Pendulum-v1"))
     eval_env.reset(seed=args.seed + 1000)
     mean_return, std_return = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
-    score = 100.0 * (mean_return - ref_min) / (ref_max - ref_min)
+    score = float(normalized_score(mean_return, ref_min, ref_max))
     print(f"   random policy   : {ref_min:9.1f}  (normalised score   0)")
     print(f"   expert (dataset): {ref_max:9.1f}  (normalised score 100)")
     print(f"   MOORL           : {mean_return:9.1f} +/- {std_return:.1f}  (normalised score {score:.0f})")

@@ -11,25 +11,32 @@
 #   AGENTS_DIR   folder of the teacher policies (default ../shared/agents)
 #   TEACHER      algorithm prefix of the locomotion teachers: tqc or sac (default tqc)
 #   STEPS        transitions per locomotion dataset (default 100000; D4RL used 1M)
+#   REPLAY_STEPS most training steps of a medium-replay dataset (default 1000000; training stops at the medium
+#                level, D4RL's hopper / halfcheetah / walker2d medium-replay hold 402K / 202K / 302K transitions)
 #   MAZE_STEPS   transitions per PointMaze dataset (default 100000)
 #   SMALL_STEPS  transitions of the Pendulum / MountainCar datasets (default 20000)
 #   SEED         collection seed (default 0)
 #   DATASETS     subset to build, among: hopper halfcheetah walker2d pointmaze pendulum mountaincar
+#   LEVELS       locomotion qualities to build, among: random medium expert medium-expert medium-replay (default: all)
 #   OVERWRITE    1: rebuild existing datasets
 #   PYTHON       python interpreter (default python)
 #   EXTRA_ARGS   more arguments for every `collect`, e.g. "--no-progress --ref-episodes 20"
 #
 # Runtime on one CPU core (torch with 1 thread): about 4 min in all with STEPS=MAZE_STEPS=10000 and
-# SMALL_STEPS=2000 (measured); at the defaults, about 3 min per locomotion environment, 15-20 min in all.
+# SMALL_STEPS=2000 (measured, without medium-replay); at the defaults, about 3 min per locomotion environment,
+# 15-20 min in all, plus medium-replay: a training run per environment (MOORL, meta_update=False), whose time is
+# not measured yet (see docs/datasets.md; each dataset's time is printed and stored in its metadata).
 set -euo pipefail
 
 AGENTS_DIR="${AGENTS_DIR:-../shared/agents}"
 TEACHER="${TEACHER:-tqc}"
 STEPS="${STEPS:-100000}"
+REPLAY_STEPS="${REPLAY_STEPS:-1000000}"
 MAZE_STEPS="${MAZE_STEPS:-100000}"
 SMALL_STEPS="${SMALL_STEPS:-20000}"
 SEED="${SEED:-0}"
 DATASETS="${DATASETS:-hopper halfcheetah walker2d pointmaze pendulum mountaincar}"
+LEVELS="${LEVELS:-random medium expert medium-expert medium-replay}"
 OVERWRITE="${OVERWRITE:-0}"
 PYTHON="${PYTHON:-python}"
 EXTRA_ARGS="${EXTRA_ARGS:-}"
@@ -82,18 +89,31 @@ wanted() {
     [[ " $DATASETS " == *" $1 "* ]]
 }
 
+level_wanted() {
+    [[ " $LEVELS " == *" $1 "* ]]
+}
+
 start=$(date +%s)
 
 for env in Hopper HalfCheetah Walker2d; do
     name="${env,,}"
     wanted "$name" || continue
     policy="$(teacher "${TEACHER}_${env}.zip")"
-    common=(--env "$env-v5" --policy "$policy" --steps "$STEPS")
-    collect "local/$name/random-v0" "${common[@]}" --quality random
-    collect "local/$name/medium-v0" "${common[@]}" --quality medium
-    collect "local/$name/expert-v0" "${common[@]}" --quality expert
-    # As D4RL: medium-expert = the medium dataset followed by the expert dataset
-    combine "local/$name/medium-expert-v0" "local/$name/medium-v0" "local/$name/expert-v0"
+    common=(--env "$env-v5" --policy "$policy")
+    for level in random medium expert; do
+        if level_wanted "$level"; then
+            collect "local/$name/$level-v0" "${common[@]}" --steps "$STEPS" --quality "$level"
+        fi
+    done
+    if level_wanted medium-expert; then
+        # As D4RL: medium-expert = the medium dataset followed by the expert dataset
+        combine "local/$name/medium-expert-v0" "local/$name/medium-v0" "local/$name/expert-v0"
+    fi
+    if level_wanted medium-replay; then
+        # As D4RL: the replay buffer of an agent (MOORL with meta_update=False: online SAC) trained until it reaches
+        # the medium level (1/3) of the teacher's reference scores
+        collect "local/$name/medium-replay-v0" "${common[@]}" --steps "$REPLAY_STEPS" --quality medium-replay
+    fi
 done
 
 if wanted pointmaze; then

@@ -92,6 +92,59 @@ class ImageEnv(gym.Env):
         return self._obs(), float(action[0]), False, self.t >= 10, {}
 
 
+class ActionRewardEnv(gym.Env):
+    """
+    Cheap episodes of ``length`` steps whose reward depends on the action alone (the observation is the time, t / length).
+    The teacher's action is 1 (``push_right``). ``reward`` names the reward of an action a in [-1, 1]:
+
+    - ``"sign"``: 1 if a > 0. Gaussian noise reaches 1/3 of the teacher's score only beyond sigma 2 (widened range);
+    - ``"edge"``: 1 if abs(a) > 0.9. Gaussian noise, whatever its sigma, keeps more than half of the steps rewarded
+      (normalised score above 50); uniform random actions bring the score down to 0;
+    - ``"distance"``: -(a - 0.6)^2, for training: the best action is 0.6.
+    """
+
+    observation_space = spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
+    action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def __init__(self, reward: str = "sign", length: int = 50) -> None:
+        if reward not in ("sign", "edge", "distance"):
+            raise ValueError(f"Unknown reward {reward!r}")
+        self.reward = reward
+        self.length = length
+        self.t = 0
+
+    def _obs(self) -> np.ndarray:
+        return np.array([self.t / self.length], dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.t += 1
+        a = float(np.asarray(action).reshape(-1)[0])
+        if self.reward == "sign":
+            reward = float(a > 0)
+        elif self.reward == "edge":
+            reward = float(abs(a) > 0.9)
+        else:
+            reward = -((a - 0.6) ** 2)
+        return self._obs(), reward, False, self.t >= self.length, {}
+
+
+def push_right(observation: np.ndarray) -> np.ndarray:
+    """The teacher of ``ActionRewardEnv``: action 1."""
+    return np.ones(1, dtype=np.float32)
+
+
+# Registered ids, for the collector (it makes its environments with gym.make)
+for _reward in ("sign", "edge", "distance"):
+    gym.register(
+        f"sb3_moorl_tests/Action{_reward.capitalize()}-v0", entry_point="conftest:ActionRewardEnv", kwargs={"reward": _reward}
+    )
+
+
 def rollout_episodes(env: gym.Env, n_episodes: int, seed: int = 0) -> list[dict[str, Any]]:
     """Episodes of a uniform random policy as dicts of numpy arrays (observations: T + 1 of them)."""
     env.action_space.seed(seed)

@@ -5,7 +5,6 @@ import csv
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch as th
 from stable_baselines3 import A2C
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
@@ -32,12 +31,6 @@ class CountingEnv(gym.Env):
         self.t += 1
         info = {self.key: self.t == self.success_at} if self.key else {}
         return np.zeros(2, dtype=np.float32), 1.0, False, self.t >= self.length, info
-
-
-@pytest.fixture(autouse=True)
-def setup(tmp_path, monkeypatch):
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    th.set_num_threads(1)
 
 
 def _train(callback, tmp_path, steps=20):

@@ -1,4 +1,7 @@
-"""Tests of sb3_moorl.datasets: writing, collecting, reference scores, CLI. All datasets go to a temporary folder."""
+"""
+Tests of sb3_moorl.datasets: writing, collecting, reference scores, CLI. All datasets go to a temporary folder (the
+Minari store of conftest.py's autouse fixture ``minari_store``).
+"""
 
 import os
 from pathlib import Path
@@ -7,7 +10,6 @@ import gymnasium as gym
 import minari
 import numpy as np
 import pytest
-import torch as th
 from stable_baselines3 import SAC
 
 from sb3_moorl.datasets import (
@@ -32,15 +34,6 @@ from sb3_moorl.datasets.__main__ import main
 AGENTS_DIR = Path(os.environ.get("AGENTS_DIR", Path(__file__).resolve().parents[2] / "shared" / "agents"))
 # Few random episodes for the reference scores, to keep the tests fast
 FAST = dict(ref_random_episodes=3, ref_episodes=2, progress=False, verbose=0)
-
-
-@pytest.fixture(autouse=True)
-def minari_dir(tmp_path, monkeypatch):
-    """Never write to ~/.minari."""
-    path = tmp_path / "minari"
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(path))
-    th.set_num_threads(1)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -263,8 +256,16 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
         **FAST,
     )
     info = medium.storage.metadata[COLLECTION_METADATA_KEY]
-    assert info["noise_sigma"] in (0.2, 1.0) and info["random_prob"] == 0.0
-    assert [level for level, _ in info["calibration"]["table"]][:2] == [0.2, 1.0]  # then maybe an interpolated one
+    calibration = info["calibration"]
+    table = calibration["table"]
+    assert [(row["noise_type"], row["level"], row["stage"]) for row in table[:2]] == [
+        ("gaussian", 0.2, "grid"),
+        ("gaussian", 1.0, "grid"),
+    ]  # then the wider range, the other noise type, ... until the target is reached
+    # The data's noise is the calibration's closest setting to the target
+    closest = min(table, key=lambda row: abs(row["mean_return"] - calibration["target_return"]))
+    assert (info["noise_sigma"], info["random_prob"]) == (closest["noise_sigma"], closest["random_prob"])
+    assert calibration["reached"] and info["target"]["reached_normalized_score"] == closest["normalized_score"]
     assert medium.storage.metadata["ref_max_score"] == metadata["ref_max_score"]  # same fixed reference seed
 
     mixed = collect_dataset(

@@ -5,6 +5,8 @@ Examples::
 
     python -m sb3_moorl.datasets collect --env Hopper-v5 --policy ../shared/agents/tqc_Hopper.zip \\
         --quality medium --steps 200000 --id local/hopper/medium-v0 --seed 0
+    python -m sb3_moorl.datasets collect --env Hopper-v5 --policy ../shared/agents/tqc_Hopper.zip \\
+        --quality medium-replay --steps 1000000 --id local/hopper/medium-replay-v0 --seed 0
     python -m sb3_moorl.datasets combine local/hopper/medium-v0 local/hopper/expert-v0 --id local/hopper/medium-expert-v0
     python -m sb3_moorl.datasets info local/hopper/medium-v0
 """
@@ -18,7 +20,11 @@ from collections.abc import Sequence
 
 import gymnasium as gym
 
-from sb3_moorl.datasets.collect import NOISE_TYPES, QUALITIES, REF_SEED, collect_dataset, summarize_dataset
+from sb3_moorl.datasets.calibration import DEFAULT_CALIBRATION_TOLERANCE, DEFAULT_CALIBRATION_TRIES, NOISE_TYPES
+from sb3_moorl.datasets.collect import QUALITIES, collect_dataset
+from sb3_moorl.datasets.replay import DEFAULT_TRAIN_KWARGS
+from sb3_moorl.datasets.scoring import REF_SEED
+from sb3_moorl.datasets.summary import summarize_dataset
 from sb3_moorl.datasets.writer import DatasetExistsError, combine_datasets
 
 
@@ -54,11 +60,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy",
         default=None,
         help="teacher: path to an SB3 .zip, 'random', or 'maze' (scripted PointMaze controller). "
-        "For --quality random it only gives the expert reference score",
+        "For --quality random and medium-replay it only gives the expert reference score",
     )
     collect.add_argument("--algo", default=None, help="SB3 algorithm of --policy (default: from the file name, e.g. tqc_)")
     collect.add_argument("--quality", choices=QUALITIES, default="expert", help="dataset kind (default: expert)")
-    collect.add_argument("--steps", type=int, default=100_000, help="transitions in the dataset (default: 100000)")
+    collect.add_argument(
+        "--steps",
+        type=int,
+        default=100_000,
+        help="transitions in the dataset; for medium-replay, the most training steps (default: 100000)",
+    )
     collect.add_argument("--id", dest="dataset_id", default=None, help="dataset id (default: local/<env>/<quality>-v0)")
     collect.add_argument("--seed", type=int, default=0, help="seed of the collection (default: 0)")
     collect.add_argument("--env-kwargs", type=_json_dict, default=None, help="JSON keyword arguments of gym.make")
@@ -67,17 +78,44 @@ def build_parser() -> argparse.ArgumentParser:
     noise.add_argument("--noise-sigma", type=float, default=None, help="Gaussian action noise (x half the action range)")
     noise.add_argument("--random-prob", type=float, default=None, help="probability of a uniform random action (eps)")
     noise.add_argument(
-        "--noise-type", choices=NOISE_TYPES, default="gaussian", help="noise that the calibration searches over"
+        "--noise-type",
+        choices=NOISE_TYPES,
+        default="gaussian",
+        help="noise that the calibration searches first (then its wider range, the other type, a mix)",
     )
     noise.add_argument(
         "--target-fraction",
         type=float,
         default=1.0 / 3.0,
-        help="calibrate the noise so the normalised score is near this fraction of the expert's (default: 1/3)",
+        help="calibrate the noise (medium) or train (medium-replay) so the normalised score is near this fraction "
+        "of the expert's (default: 1/3)",
     )
     noise.add_argument("--calibration-grid", type=_float_list, default=None, help="noise levels to try, e.g. 0.1,0.3,0.5")
-    noise.add_argument("--calibration-episodes", type=int, default=5, help="episodes per noise level (default: 5)")
+    noise.add_argument("--calibration-episodes", type=int, default=5, help="episodes per noise setting (default: 5)")
+    noise.add_argument(
+        "--calibration-tries",
+        type=int,
+        default=DEFAULT_CALIBRATION_TRIES,
+        help=f"most noise settings the calibration searches (default: {DEFAULT_CALIBRATION_TRIES})",
+    )
+    noise.add_argument(
+        "--calibration-tolerance",
+        type=float,
+        default=DEFAULT_CALIBRATION_TOLERANCE,
+        help="normalised points from the target within which the closest setting is accepted when no two settings "
+        f"bracket the target (default: {DEFAULT_CALIBRATION_TOLERANCE:g})",
+    )
     noise.add_argument("--expert-noise-sigma", type=float, default=0.0, help="Gaussian noise of the expert data (default 0)")
+    replay = collect.add_argument_group("medium-replay data")
+    replay.add_argument(
+        "--train-kwargs",
+        type=_json_dict,
+        default=None,
+        help="JSON arguments of MOORL(meta_update=False), the agent trained, on top of "
+        f"{json.dumps(DEFAULT_TRAIN_KWARGS)} and MOORL's defaults",
+    )
+    replay.add_argument("--eval-freq", type=int, default=5000, help="evaluate the agent every N steps (default: 5000)")
+    replay.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: 5)")
     ref = collect.add_argument_group("reference scores")
     ref.add_argument("--ref-min-score", type=float, default=None, help="random return (default: measured)")
     ref.add_argument("--ref-max-score", type=float, default=None, help="expert return (default: the teacher's, measured)")
@@ -135,7 +173,12 @@ def main(argv: Sequence[str] | None = None) -> None:
                 target_fraction=args.target_fraction,
                 calibration_grid=args.calibration_grid,
                 calibration_episodes=args.calibration_episodes,
+                calibration_tries=args.calibration_tries,
+                calibration_tolerance=args.calibration_tolerance,
                 expert_noise_sigma=args.expert_noise_sigma,
+                train_kwargs=args.train_kwargs,
+                eval_freq=args.eval_freq,
+                eval_episodes=args.eval_episodes,
                 ref_min_score=args.ref_min_score,
                 ref_max_score=args.ref_max_score,
                 ref_episodes=args.ref_episodes,

@@ -1,12 +1,9 @@
-"""Collect D4RL-style datasets (random, medium, expert, medium-expert) with a teacher policy, and summarise them."""
+"""Collect a D4RL-style dataset (random, medium, expert, medium-expert, medium-replay) and write it to Minari."""
 
 from __future__ import annotations
 
-import itertools
-import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -14,31 +11,54 @@ import minari
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from tqdm.auto import tqdm
 
-from sb3_moorl.datasets.teachers import NoisyTeacher, RandomTeacher, SB3Teacher, Teacher, make_teacher
-from sb3_moorl.datasets.writer import COLLECTION_METADATA_KEY, check_dataset_id, ensure_env_registered, write_dataset
+from sb3_moorl.datasets.calibration import (
+    DEFAULT_CALIBRATION_TOLERANCE,
+    DEFAULT_CALIBRATION_TRIES,
+    calibrate_noise,
+    noisy_teacher,
+)
+from sb3_moorl.datasets.maze import MazeController
+from sb3_moorl.datasets.replay import TargetNotReachedError, train_to_score
+from sb3_moorl.datasets.envs import make_env
+from sb3_moorl.datasets.rollouts import rollout
+from sb3_moorl.datasets.sb3_models import load_sb3_model
+from sb3_moorl.datasets.scoring import REF_SEED, reference_scores, target_return
+from sb3_moorl.datasets.summary import summarize_dataset
+from sb3_moorl.datasets.teachers import CallableTeacher, NoisyTeacher, RandomTeacher, SB3Teacher, Teacher
+from sb3_moorl.datasets.writer import check_dataset_id, write_dataset
 
-QUALITIES = ("random", "medium", "expert", "medium-expert")
-NOISE_TYPES = ("gaussian", "random")
-DEFAULT_CALIBRATION_GRID = {
-    "gaussian": (0.1, 0.2, 0.3, 0.4, 0.5, 0.75, 1.0),
-    "random": (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7),
-}
-# Reference scores use a fixed seed, so that all datasets of one environment and teacher share them
-REF_SEED = 12345
+QUALITIES = ("random", "medium", "expert", "medium-expert", "medium-replay")
 
 PolicyLike = str | Teacher | BaseAlgorithm | Callable[[Any], Any]
+Log = Callable[[str], None]
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
+def make_teacher(policy: PolicyLike, env: gym.Env, algo: str | None = None, deterministic: bool = True) -> Teacher:
     """
-    :param env_id: Gymnasium environment id (gymnasium-robotics ids are registered as needed)
-    :param env_kwargs: Keyword arguments of ``gym.make``
-    :return: The environment
+    Build a teacher from a name, a model file, a model or a function.
+
+    :param policy: ``"random"`` (uniform), ``"maze"`` (scripted PointMaze controller), a path to an SB3 ``.zip``,
+        an SB3 model, a ``Teacher`` or a function ``observation -> action``
+    :param env: The environment the teacher acts in
+    :param algo: SB3 algorithm of a model file (None: guessed from the file name)
+    :param deterministic: Deterministic actions for SB3 models
+    :return: The teacher
     """
-    ensure_env_registered(env_id)
-    return gym.make(env_id, **(env_kwargs or {}))
+    if isinstance(policy, Teacher):
+        return policy
+    if isinstance(policy, BaseAlgorithm):
+        return SB3Teacher(policy, deterministic=deterministic)
+    if isinstance(policy, str):
+        if policy == "random":
+            return RandomTeacher(env.action_space)
+        if policy == "maze":
+            return MazeController(env)
+        model = load_sb3_model(policy, env.observation_space, env.action_space, algo=algo)
+        return SB3Teacher(model, deterministic=deterministic, path=policy)
+    if callable(policy):
+        return CallableTeacher(policy)
+    raise TypeError(f"Unsupported policy {policy!r}")
 
 
 def default_dataset_id(env_id: str, quality: str) -> str:
@@ -49,299 +69,6 @@ def default_dataset_id(env_id: str, quality: str) -> str:
     """
     name = env_id.rsplit("-v", 1)[0].lower().replace("_", "-")
     return f"local/{name}/{quality}-v0"
-
-
-def _new_seed(rng: np.random.Generator) -> int:
-    return int(rng.integers(2**31 - 1))
-
-
-def rollout(
-    env: gym.Env,
-    teacher: Teacher,
-    *,
-    n_steps: int | None = None,
-    n_episodes: int | None = None,
-    seed: int | None = None,
-    progress: bool = False,
-    desc: str | None = None,
-) -> list[dict[str, Any]]:
-    """
-    Run a teacher and record its episodes as dicts of numpy arrays (the input format of ``write_dataset``).
-
-    Each episode's reset uses a seed drawn from a generator seeded with ``seed``; the teacher is seeded too.
-    When the step budget ends an episode early, its last transition is marked as truncated
-    and the episode gets ``"cut": True``.
-
-    :param env: The environment
-    :param teacher: The data-collecting policy
-    :param n_steps: Number of transitions to collect (exactly)
-    :param n_episodes: Number of whole episodes to collect (when ``n_steps`` is None)
-    :param seed: Seed of the resets and of the teacher
-    :param progress: Show a tqdm progress bar
-    :param desc: Progress bar label
-    :return: The episodes
-    """
-    if (n_steps is None) == (n_episodes is None):
-        raise ValueError("Give exactly one of n_steps and n_episodes")
-    reset_seq, teacher_seq = np.random.SeedSequence(seed).spawn(2)
-    reset_rng = np.random.default_rng(reset_seq)
-    teacher.seed(int(teacher_seq.generate_state(1)[0]))
-    episodes: list[dict[str, Any]] = []
-    total = 0
-    unit = "step" if n_steps is not None else "episode"
-    bar = tqdm(total=n_steps if n_steps is not None else n_episodes, desc=desc, disable=not progress, unit=unit)
-    returns: list[float] = []
-    while (n_steps is not None and total < n_steps) or (n_episodes is not None and len(episodes) < n_episodes):
-        episode_seed = _new_seed(reset_rng)
-        obs, info = env.reset(seed=episode_seed)
-        teacher.reset(env)
-        observations, actions, rewards, terminations, truncations = [obs], [], [], [], []
-        successes = [bool(info["success"])] if "success" in info else None
-        cut = False
-        while True:
-            action = teacher(obs)
-            obs, reward, terminated, truncated, info = env.step(action)
-            observations.append(obs)
-            actions.append(action)
-            rewards.append(float(reward))
-            terminations.append(bool(terminated))
-            if successes is not None:
-                successes.append(bool(info.get("success", False)))
-            total += 1
-            if n_steps is not None:
-                bar.update(1)
-                if total >= n_steps and not (terminated or truncated):
-                    truncated, cut = True, True
-            truncations.append(bool(truncated))
-            if terminated or truncated:
-                break
-        episode = {
-            "observations": _stack(observations),
-            "actions": np.stack(actions),
-            "rewards": np.asarray(rewards),
-            "terminations": np.asarray(terminations),
-            "truncations": np.asarray(truncations),
-            "seed": episode_seed,
-            "cut": cut,
-        }
-        if successes is not None:
-            episode["infos"] = {"success": np.asarray(successes)}
-        episodes.append(episode)
-        returns.append(float(np.sum(rewards)))
-        if n_episodes is not None:
-            bar.update(1)
-        bar.set_postfix(episodes=len(episodes), mean_return=f"{np.mean(returns):.1f}", refresh=False)
-    bar.close()
-    return episodes
-
-
-def _stack(observations: list[Any]) -> Any:
-    if isinstance(observations[0], dict):
-        return {key: np.stack([obs[key] for obs in observations]) for key in observations[0]}
-    return np.stack(observations)
-
-
-def episode_returns(episodes: Sequence[dict[str, Any]], include_cut: bool = False) -> np.ndarray:
-    """
-    :param episodes: Episodes from ``rollout``
-    :param include_cut: Also count the episodes cut short by the step budget
-    :return: The undiscounted return of each episode
-    """
-    kept = [episode for episode in episodes if include_cut or not episode.get("cut", False)] or list(episodes)
-    return np.array([float(np.sum(episode["rewards"])) for episode in kept])
-
-
-def evaluate_teacher(env: gym.Env, teacher: Teacher, n_episodes: int, seed: int | None = None) -> np.ndarray:
-    """
-    :param env: The environment
-    :param teacher: The policy
-    :param n_episodes: Number of episodes
-    :param seed: Seed of the resets and of the teacher
-    :return: The return of each episode
-    """
-    return episode_returns(rollout(env, teacher, n_episodes=n_episodes, seed=seed))
-
-
-def reference_scores(
-    env: gym.Env,
-    expert: Teacher | None,
-    n_random_episodes: int = 100,
-    n_expert_episodes: int = 10,
-    seed: int = REF_SEED,
-) -> tuple[float, float | None]:
-    """
-    D4RL-style reference scores: mean return of a uniform random policy, and of the expert.
-
-    :param env: The environment
-    :param expert: The expert policy (None: no ``ref_max_score``)
-    :param n_random_episodes: Episodes of the random policy
-    :param n_expert_episodes: Episodes of the expert
-    :param seed: Seed of the evaluation (fixed by default, so that datasets of one environment share the scores)
-    :return: ``(ref_min_score, ref_max_score)``
-    """
-    ref_min = float(np.mean(evaluate_teacher(env, RandomTeacher(env.action_space), n_random_episodes, seed)))
-    ref_max = None if expert is None else float(np.mean(evaluate_teacher(env, expert, n_expert_episodes, seed)))
-    return ref_min, ref_max
-
-
-def calibrate_noise(
-    env: gym.Env,
-    expert: Teacher,
-    target_return: float,
-    noise_type: str = "gaussian",
-    grid: Sequence[float] | None = None,
-    n_episodes: int = 5,
-    seed: int | None = None,
-    refine: bool = True,
-    verbose: int = 0,
-) -> tuple[float, list[tuple[float, float]]]:
-    """
-    Pick the noise level whose mean return is closest to ``target_return``: a grid search, then one level
-    interpolated between the grid levels around the target.
-
-    :param env: The environment
-    :param expert: The expert to perturb
-    :param target_return: Mean return wanted
-    :param noise_type: ``"gaussian"`` (sigma of clipped Gaussian action noise) or ``"random"`` (probability eps
-        of a uniform random action)
-    :param grid: Noise levels to try (default: ``DEFAULT_CALIBRATION_GRID[noise_type]``)
-    :param n_episodes: Episodes per noise level
-    :param seed: Seed of the evaluations
-    :param refine: Also try the level interpolated between the two grid levels whose returns bracket the target
-    :param verbose: Print each noise level's mean return
-    :return: The chosen noise level, and the ``(level, mean return)`` table
-    """
-    if noise_type not in NOISE_TYPES:
-        raise ValueError(f"Unknown noise type {noise_type!r}, expected one of {NOISE_TYPES}")
-    grid = DEFAULT_CALIBRATION_GRID[noise_type] if grid is None else grid
-    if not grid:
-        raise ValueError("Empty calibration grid")
-    table = []
-    for level in grid:
-        noisy = _noisy(expert, env, noise_type, level)
-        mean_return = float(np.mean(evaluate_teacher(env, noisy, n_episodes, seed)))
-        table.append((float(level), mean_return))
-        if verbose >= 1:
-            print(f"  calibration: {noise_type} {level:g} -> mean return {mean_return:.1f} (target {target_return:.1f})")
-    if refine:
-        # Interpolate linearly between the first two neighbouring levels whose returns bracket the target
-        for (level_a, return_a), (level_b, return_b) in itertools.pairwise(list(table)):
-            if min(return_a, return_b) <= target_return <= max(return_a, return_b) and return_a != return_b:
-                level = level_a + (target_return - return_a) / (return_b - return_a) * (level_b - level_a)
-                mean_return = float(np.mean(evaluate_teacher(env, _noisy(expert, env, noise_type, level), n_episodes, seed)))
-                table.append((float(level), mean_return))
-                if verbose >= 1:
-                    print(f"  calibration: {noise_type} {level:.3g} -> mean return {mean_return:.1f} (interpolated)")
-                break
-    best = min(table, key=lambda entry: abs(entry[1] - target_return))
-    return best[0], table
-
-
-def _noisy(expert: Teacher, env: gym.Env, noise_type: str, level: float) -> NoisyTeacher:
-    if noise_type == "gaussian":
-        return NoisyTeacher(expert, env.action_space, noise_sigma=level)
-    return NoisyTeacher(expert, env.action_space, random_prob=level)
-
-
-@dataclass
-class DatasetSummary:
-    """Summary of a dataset: size, returns of the collecting policy and their normalised score."""
-
-    dataset_id: str
-    env_id: str | None
-    n_episodes: int
-    n_steps: int
-    mean_return: float
-    std_return: float
-    n_scored_episodes: int
-    ref_min_score: float | None = None
-    ref_max_score: float | None = None
-    normalized_score: float | None = None
-    success_rate: float | None = None
-    size_mb: float | None = None
-    collection: dict[str, Any] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """:return: The summary as a JSON-serialisable dict"""
-        return asdict(self)
-
-    def __str__(self) -> str:
-        lines = [
-            f"dataset:          {self.dataset_id} ({self.env_id})",
-            f"episodes / steps: {self.n_episodes} / {self.n_steps}",
-            f"return:           {self.mean_return:.2f} +/- {self.std_return:.2f} (over {self.n_scored_episodes} episodes)",
-        ]
-        if self.normalized_score is not None:
-            lines.append(
-                f"normalized score: {self.normalized_score:.1f} "
-                f"(ref_min_score {self.ref_min_score:.2f}, ref_max_score {self.ref_max_score:.2f})"
-            )
-        else:
-            lines.append("normalized score: n/a (no reference scores)")
-        if self.success_rate is not None:
-            lines.append(f"success rate:     {100 * self.success_rate:.1f}%")
-        if self.size_mb is not None:
-            lines.append(f"size on disk:     {self.size_mb:.2f} MB")
-        made = {key: value for key, value in self.collection.items() if key not in ("cut_episodes", "calibration", "sources")}
-        if made:
-            lines.append(f"made with:        {json.dumps(made, default=str)}")
-        return "\n".join(lines)
-
-
-def normalized_score(returns: float | np.ndarray, ref_min_score: float, ref_max_score: float) -> np.ndarray:
-    """
-    D4RL normalised score, x100: 0 = random policy, 100 = expert.
-
-    :param returns: Undiscounted episode return(s)
-    :param ref_min_score: Mean return of a random policy
-    :param ref_max_score: Mean return of an expert
-    :return: The normalised score(s)
-    """
-    return 100.0 * (np.asarray(returns, dtype=np.float64) - ref_min_score) / (ref_max_score - ref_min_score)
-
-
-def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
-    """
-    Summarise a dataset: episodes, steps, mean return, normalised score, success rate and size.
-
-    Episodes cut short by the collection's step budget (listed in the metadata) are left out of the returns.
-
-    :param dataset: A Minari dataset or a local dataset id
-    :return: The summary
-    """
-    if isinstance(dataset, str):
-        dataset = minari.load_dataset(dataset)
-    metadata = dataset.storage.metadata
-    collection = dict(metadata.get(COLLECTION_METADATA_KEY) or {})
-    cut = set(collection.get("cut_episodes", []))
-    returns, successes = [], []
-    for episode in dataset.iterate_episodes():
-        if episode.id not in cut:
-            returns.append(float(np.sum(episode.rewards)))
-        if isinstance(episode.infos, dict) and "success" in episode.infos:
-            successes.append(bool(np.any(episode.infos["success"])))
-    if not returns:  # every episode was cut: score them anyway
-        returns = [float(np.sum(episode.rewards)) for episode in dataset.iterate_episodes()]
-    ref_min, ref_max = metadata.get("ref_min_score"), metadata.get("ref_max_score")
-    mean_return = float(np.mean(returns))
-    score = None
-    if ref_min is not None and ref_max is not None:
-        score = float(normalized_score(mean_return, ref_min, ref_max))
-    return DatasetSummary(
-        dataset_id=dataset.id,
-        env_id=dataset.env_spec.id if dataset.env_spec is not None else None,
-        n_episodes=dataset.total_episodes,
-        n_steps=dataset.total_steps,
-        mean_return=mean_return,
-        std_return=float(np.std(returns)),
-        n_scored_episodes=len(returns),
-        ref_min_score=ref_min,
-        ref_max_score=ref_max,
-        normalized_score=score,
-        success_rate=float(np.mean(successes)) if successes else None,
-        size_mb=float(dataset.storage.get_size()),
-        collection=collection,
-    )
 
 
 def collect_dataset(
@@ -361,7 +88,12 @@ def collect_dataset(
     target_fraction: float = 1.0 / 3.0,
     calibration_grid: Sequence[float] | None = None,
     calibration_episodes: int = 5,
+    calibration_tries: int = DEFAULT_CALIBRATION_TRIES,
+    calibration_tolerance: float = DEFAULT_CALIBRATION_TOLERANCE,
     expert_noise_sigma: float = 0.0,
+    train_kwargs: dict[str, Any] | None = None,
+    eval_freq: int = 5000,
+    eval_episodes: int = 5,
     ref_min_score: float | None = None,
     ref_max_score: float | None = None,
     ref_episodes: int = 10,
@@ -383,14 +115,18 @@ def collect_dataset(
     - ``random``: uniform random actions (``policy``, if given, only provides ``ref_max_score``)
     - ``expert``: the teacher (deterministic by default; ``expert_noise_sigma`` adds Gaussian action noise)
     - ``medium``: the teacher with clipped Gaussian action noise (``noise_sigma``) and/or random actions
-      (``random_prob``); when neither is given, the noise level is calibrated so that the normalised score
-      is close to ``target_fraction`` of the expert's (D4RL medium: about 1/3)
+      (``random_prob``); when neither is given, the noise is calibrated so that the normalised score is close to
+      ``target_fraction`` of the expert's (D4RL medium: about 1/3), and a ``CalibrationError`` says so when no
+      noise setting reaches it (see ``sb3_moorl.datasets.calibration``)
     - ``medium-expert``: ``n_steps // 2`` medium transitions followed by expert ones, in one dataset
+    - ``medium-replay``: every transition of ``MOORL(meta_update=False)`` trained online, without a dataset, until
+      its normalised score reaches ``target_fraction`` (``n_steps`` is the most training steps; ``policy``, if
+      given, only provides ``ref_max_score``); a ``TargetNotReachedError`` when it does not reach it
 
     :param env_id: Gymnasium environment id
     :param policy: ``"random"``, ``"maze"`` (scripted PointMaze controller), a path to an SB3 ``.zip``,
         an SB3 model, a ``Teacher`` or a function ``observation -> action``
-    :param n_steps: Number of transitions in the dataset
+    :param n_steps: Number of transitions in the dataset (``medium-replay``: the most training steps)
     :param dataset_id: Minari dataset id (default: ``local/<env>/<quality>-v0``)
     :param seed: Seed of the collection (same seed, same transitions)
     :param quality: One of ``QUALITIES``
@@ -399,11 +135,19 @@ def collect_dataset(
     :param deterministic: Deterministic actions for SB3 teachers
     :param noise_sigma: Gaussian action noise of the medium data (in units of half the action range)
     :param random_prob: Probability of a random action in the medium data
-    :param noise_type: Noise that the calibration searches over: ``"gaussian"`` or ``"random"``
-    :param target_fraction: Normalised score wanted for the medium data, as a fraction of the expert's
-    :param calibration_grid: Noise levels the calibration tries
-    :param calibration_episodes: Episodes per noise level in the calibration
+    :param noise_type: Noise that the calibration searches first: ``"gaussian"`` or ``"random"``
+    :param target_fraction: Normalised score wanted for the medium (and medium-replay) data, as a fraction of the
+        expert's
+    :param calibration_grid: Noise levels the calibration tries first
+    :param calibration_episodes: Episodes per noise setting in the calibration
+    :param calibration_tries: The most noise settings the calibration searches
+    :param calibration_tolerance: Without two settings that bracket the target, the closest one still reaches it
+        when it scores within this many normalised points of it
     :param expert_noise_sigma: Gaussian action noise of the expert data (default: none)
+    :param train_kwargs: ``medium-replay``: arguments of ``MOORL``, on top of
+        ``sb3_moorl.datasets.replay.DEFAULT_TRAIN_KWARGS``
+    :param eval_freq: ``medium-replay``: evaluate the agent every this many steps
+    :param eval_episodes: ``medium-replay``: episodes per evaluation
     :param ref_min_score: Reference random return (default: measured over ``ref_random_episodes``)
     :param ref_max_score: Reference expert return (default: the teacher's mean return over ``ref_episodes``)
     :param ref_episodes: Episodes to measure the expert's reference return
@@ -418,16 +162,7 @@ def collect_dataset(
     :param verbose: 0: silent, 1: print the steps and the summary
     :return: The new dataset
     """
-    if quality not in QUALITIES:
-        raise ValueError(f"Unknown quality {quality!r}, expected one of {QUALITIES}")
-    if n_steps < 1:
-        raise ValueError(f"n_steps must be positive, got {n_steps}")
-    if quality != "random" and (policy is None or (isinstance(policy, str) and policy == "random")):
-        raise ValueError(f"Quality {quality!r} needs a teacher policy (--policy PATH.zip, or 'maze' for PointMaze)")
-    if quality in ("medium", "medium-expert") and not 0 < target_fraction < 1:
-        raise ValueError(f"target_fraction must be in (0, 1), got {target_fraction}")
-    if ref_min_score is not None and ref_max_score is None and (policy is None or policy == "random"):
-        raise ValueError("Give ref_max_score too, or a teacher policy to measure it")
+    _check_arguments(quality, policy, n_steps, target_fraction, ref_min_score, ref_max_score)
     dataset_id = dataset_id or default_dataset_id(env_id, quality)
     check_dataset_id(dataset_id, overwrite)  # fail early; an existing dataset is replaced only when writing
     start = time.time()
@@ -449,6 +184,7 @@ def collect_dataset(
 
     collection_seq, calibration_seq = np.random.SeedSequence(seed).spawn(2)
     phase_seeds = [int(s.generate_state(1)[0]) for s in collection_seq.spawn(2)]
+    calibration_seed = int(calibration_seq.generate_state(1)[0])
     info: dict[str, Any] = {
         "quality": quality,
         "env_id": env_id,
@@ -463,26 +199,32 @@ def collect_dataset(
         "ref_seed": ref_seed,
     }
 
-    # The collecting policies of each part of the dataset
-    medium = None
-    if quality in ("medium", "medium-expert"):
-        assert expert is not None
-        medium = _medium_teacher(
-            env, expert, info, noise_sigma, random_prob, noise_type, target_fraction, calibration_grid,
-            calibration_episodes, ref_min_score, ref_max_score, int(calibration_seq.generate_state(1)[0]), log,
+    if quality == "medium-replay":
+        if ref_min_score is None or ref_max_score is None:
+            raise ValueError("medium-replay needs reference scores: a teacher --policy, or --ref-max-score")
+        episodes = _replay_episodes(
+            env, info, env_kwargs, ref_min_score, ref_max_score, target_fraction, n_steps, seed, calibration_seed,
+            eval_freq, eval_episodes, train_kwargs, progress, verbose, log,
         )  # fmt: skip
-    info["expert_noise_sigma"] = expert_noise_sigma
-    parts = _parts(quality, env, expert, medium, expert_noise_sigma, n_steps)
-
-    episodes: list[dict[str, Any]] = []
-    info["parts"] = []
-    for index, (name, teacher, steps) in enumerate(parts):
-        if steps == 0:
-            continue
-        log(f"Collecting {steps} {name} transitions on {env_id}")
-        part = rollout(env, teacher, n_steps=steps, seed=phase_seeds[index], progress=progress, desc=name)
-        info["parts"].append({"name": name, "first_episode": len(episodes), "n_episodes": len(part), "n_steps": steps})
-        episodes.extend(part)
+    else:
+        medium = None
+        if quality in ("medium", "medium-expert"):
+            assert expert is not None
+            medium = _medium_teacher(
+                env, expert, info, noise_sigma, random_prob, noise_type, target_fraction, calibration_grid,
+                calibration_episodes, calibration_tries, calibration_tolerance, ref_min_score, ref_max_score,
+                calibration_seed, verbose, log,
+            )  # fmt: skip
+        info["expert_noise_sigma"] = expert_noise_sigma
+        episodes = []
+        info["parts"] = []
+        for index, (name, teacher, steps) in enumerate(_parts(quality, env, expert, medium, expert_noise_sigma, n_steps)):
+            if steps == 0:
+                continue
+            log(f"Collecting {steps} {name} transitions on {env_id}")
+            part = rollout(env, teacher, n_steps=steps, seed=phase_seeds[index], progress=progress, desc=name)
+            info["parts"].append({"name": name, "first_episode": len(episodes), "n_episodes": len(part), "n_steps": steps})
+            episodes.extend(part)
     info["cut_episodes"] = [i for i, episode in enumerate(episodes) if episode["cut"]]
     info["collection_time_s"] = round(time.time() - start, 1)
 
@@ -511,6 +253,34 @@ def collect_dataset(
     return dataset
 
 
+def _check_arguments(
+    quality: str,
+    policy: PolicyLike | None,
+    n_steps: int,
+    target_fraction: float,
+    ref_min_score: float | None,
+    ref_max_score: float | None,
+) -> None:
+    """Refuse bad arguments before anything is measured or collected."""
+    if quality not in QUALITIES:
+        raise ValueError(f"Unknown quality {quality!r}, expected one of {QUALITIES}")
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be positive, got {n_steps}")
+    no_teacher = policy is None or (isinstance(policy, str) and policy == "random")
+    if quality == "medium-replay":
+        if no_teacher and ref_max_score is None:
+            raise ValueError(
+                "Quality 'medium-replay' needs reference scores: a teacher policy to measure ref_max_score "
+                "(--policy PATH.zip), or --ref-max-score (and --ref-min-score)"
+            )
+    elif quality != "random" and no_teacher:
+        raise ValueError(f"Quality {quality!r} needs a teacher policy (--policy PATH.zip, or 'maze' for PointMaze)")
+    if quality in ("medium", "medium-expert", "medium-replay") and not 0 < target_fraction < 1:
+        raise ValueError(f"target_fraction must be in (0, 1), got {target_fraction}")
+    if ref_min_score is not None and ref_max_score is None and no_teacher:
+        raise ValueError("Give ref_max_score too, or a teacher policy to measure it")
+
+
 def _reference_scores(
     env: gym.Env,
     expert: Teacher | None,
@@ -519,7 +289,7 @@ def _reference_scores(
     ref_episodes: int,
     ref_random_episodes: int,
     ref_seed: int,
-    log: Callable[[str], None],
+    log: Log,
 ) -> tuple[float | None, float | None, int | None]:
     """Reference scores: the given ones, or measured (random policy and expert, fixed seed)."""
     num_ref_episodes = None
@@ -575,24 +345,115 @@ def _medium_teacher(
     target_fraction: float,
     grid: Sequence[float] | None,
     calibration_episodes: int,
+    calibration_tries: int,
+    calibration_tolerance: float,
     ref_min_score: float | None,
     ref_max_score: float | None,
     seed: int,
-    log: Callable[[str], None],
+    verbose: int,
+    log: Log,
 ) -> NoisyTeacher:
-    """The noisy teacher of the medium data, with the noise given or calibrated."""
+    """The noisy teacher of the medium data, with the noise given or calibrated (``CalibrationError`` if missed)."""
     if noise_sigma is None and random_prob is None:
         if ref_min_score is None or ref_max_score is None:
             raise ValueError("Calibrating the medium noise needs reference scores")
-        target = ref_min_score + target_fraction * (ref_max_score - ref_min_score)
-        log(f"Calibrating {noise_type} noise for a mean return near {target:.1f} ({target_fraction:.2f} of the expert's)")
-        level, table = calibrate_noise(env, expert, target, noise_type, grid, calibration_episodes, seed, verbose=1)
-        info["calibration"] = {"target_fraction": target_fraction, "target_return": target, "table": table}
-        log(f"Chosen: {noise_type} {level:.3g}")
-        noise_sigma, random_prob = (level, 0.0) if noise_type == "gaussian" else (0.0, level)
+        target = target_return(ref_min_score, ref_max_score, target_fraction)
+        log(
+            f"Calibrating the noise for a normalised score near {100 * target_fraction:.1f} (mean return {target:.1f}), "
+            f"{noise_type} noise first"
+        )
+        calibration = calibrate_noise(
+            env, expert, ref_min_score=ref_min_score, ref_max_score=ref_max_score, target_fraction=target_fraction,
+            noise_type=noise_type, grid=grid, n_episodes=calibration_episodes, seed=seed, max_tries=calibration_tries,
+            tolerance=calibration_tolerance, verbose=verbose,
+        )  # fmt: skip
+        if not calibration.reached:
+            raise calibration.error()
+        info["calibration"] = calibration.to_dict()
+        best = calibration.best
+        info["target"] = _target(
+            target_fraction,
+            target,
+            best.mean_return,
+            best.normalized_score,
+            f"calibration (noise_sigma {best.noise_sigma:.3g}, random_prob {best.random_prob:.3g}, "
+            f"{len(calibration.points)} settings tried)",
+        )
+        log(f"Chosen: noise_sigma {best.noise_sigma:.3g}, random_prob {best.random_prob:.3g}")
+        noise_sigma, random_prob = best.noise_sigma, best.random_prob
     info["noise_sigma"] = float(noise_sigma or 0.0)
     info["random_prob"] = float(random_prob or 0.0)
-    return NoisyTeacher(expert, env.action_space, noise_sigma=info["noise_sigma"], random_prob=info["random_prob"])
+    return noisy_teacher(expert, env.action_space, info["noise_sigma"], info["random_prob"])
+
+
+def _replay_episodes(
+    env: gym.Env,
+    info: dict[str, Any],
+    env_kwargs: dict[str, Any] | None,
+    ref_min_score: float,
+    ref_max_score: float,
+    target_fraction: float,
+    max_steps: int,
+    seed: int,
+    eval_seed: int,
+    eval_freq: int,
+    eval_episodes: int,
+    train_kwargs: dict[str, Any] | None,
+    progress: bool,
+    verbose: int,
+    log: Log,
+) -> list[dict[str, Any]]:
+    """Every transition of MOORL(meta_update=False) trained to the target (``TargetNotReachedError`` if missed)."""
+    target = target_return(ref_min_score, ref_max_score, target_fraction)
+    log(
+        f"Training MOORL(meta_update=False) online for at most {max_steps} steps, until its normalised score reaches "
+        f"{100 * target_fraction:.1f} (mean return {target:.1f}; evaluated every {eval_freq} steps)"
+    )
+    eval_env = make_env(info["env_id"], env_kwargs)
+    run = train_to_score(
+        env, eval_env, ref_min_score=ref_min_score, ref_max_score=ref_max_score, target_fraction=target_fraction,
+        max_steps=max_steps, seed=seed, eval_freq=eval_freq, eval_episodes=eval_episodes, train_kwargs=train_kwargs,
+        progress=progress, verbose=verbose,
+    )  # fmt: skip
+    eval_env.close()
+    if not run.reached:
+        best = run.best()
+        raise TargetNotReachedError(
+            f"MOORL(meta_update=False) did not reach the target normalised score {run.target_score:.1f} "
+            f"(mean return {target:.2f}) in {max_steps} steps: its best evaluation scored {best['normalized_score']:.1f} "
+            f"(mean return {best['mean_return']:.2f}) at step {int(best['timesteps'])}. Nothing was written. Train longer "
+            "with --steps (n_steps=), lower the target with --target-fraction (target_fraction=), or change the "
+            "training with --train-kwargs (train_kwargs=)."
+        )
+    last = run.evaluations[-1]
+    n_steps = sum(len(episode["rewards"]) for episode in run.episodes)
+    info.update(n_steps=n_steps, max_steps=max_steps)
+    info["training"] = {
+        "algorithm": "MOORL",
+        "meta_update": False,
+        "offline_dataset": None,
+        "train_kwargs": run.train_kwargs,
+        "eval_freq": eval_freq,
+        "eval_episodes": eval_episodes,
+        "eval_seed": eval_seed,
+        "evaluations": run.evaluations,
+    }
+    info["target"] = _target(
+        target_fraction, target, last["mean_return"], last["normalized_score"], f"training (evaluation at step {n_steps})"
+    )
+    return run.episodes
+
+
+def _target(fraction: float, target: float, reached_return: float, reached_score: float, reached_by: str) -> dict[str, Any]:
+    """The ``target`` entry of the collection metadata: the score a dataset was made for, and what was reached."""
+    return {
+        "fraction": fraction,
+        "return": target,
+        "normalized_score": 100.0 * fraction,
+        "reached_return": reached_return,
+        "reached_normalized_score": reached_score,
+        "reached_by": reached_by,
+    }
 
 
 def _describe_policy(policy: PolicyLike | None) -> Any:
@@ -609,6 +470,8 @@ def _algorithm_name(quality: str, info: dict[str, Any]) -> str:
     teacher = str(info.get("algo") or info.get("policy") or "teacher")
     if quality == "random":
         return "uniform random"
+    if quality == "medium-replay":
+        return "MOORL (meta_update=False: online SAC), replay buffer"
     noise = f"sigma={info.get('noise_sigma', 0):g}, eps={info.get('random_prob', 0):g}"
     if quality == "medium":
         return f"{teacher} + noise ({noise})"
@@ -621,16 +484,26 @@ def _algorithm_name(quality: str, info: dict[str, Any]) -> str:
 def _description(
     env_id: str, quality: str, info: dict[str, Any], ref_min_score: float | None, ref_max_score: float | None
 ) -> str:
+    noise = (
+        f"action noise (Gaussian sigma {info.get('noise_sigma', 0):g}, "
+        f"random-action probability {info.get('random_prob', 0):g})"
+    )
+    target = info.get("target", {})
     text = {
         "random": "Uniform random actions.",
-        "medium": f"Teacher {info['policy']} with action noise (Gaussian sigma {info.get('noise_sigma', 0):g}, "
-        f"random-action probability {info.get('random_prob', 0):g}).",
+        "medium": f"Teacher {info['policy']} with {noise}.",
         "expert": f"Teacher {info['policy']}, expert_noise_sigma {info.get('expert_noise_sigma', 0):g}.",
-        "medium-expert": f"First half: teacher {info['policy']} with action noise (Gaussian sigma "
-        f"{info.get('noise_sigma', 0):g}, random-action probability {info.get('random_prob', 0):g}); "
-        "second half: the teacher alone.",
+        "medium-expert": f"First half: teacher {info['policy']} with {noise}; second half: the teacher alone.",
+        "medium-replay": "Every transition, in order (random warm-up included), of MOORL(meta_update=False, no offline "
+        "dataset: online SAC) trained until its deterministic policy's normalised score reached "
+        f"{target.get('normalized_score', 0):.1f}.",
     }[quality]
     text = f"D4RL-style {quality} dataset on {env_id}, {info['n_steps']} steps, seed {info['seed']}. {text}"
+    if target:
+        text += (
+            f" Target normalised score {target['normalized_score']:.1f}; the {target['reached_by']} reached "
+            f"{target['reached_normalized_score']:.1f}."
+        )
     if ref_max_score is not None:
         text += f" Reference scores: random {ref_min_score:.2f}, expert {ref_max_score:.2f}."
     return text + " Made with sb3_moorl.datasets."

@@ -1,125 +1,13 @@
-"""Data-collecting policies ("teachers"): uniform random, SB3 models, and noisy versions of them."""
+"""Data-collecting policies ("teachers"): uniform random, SB3 models, functions, and noisy versions of them."""
 
 from __future__ import annotations
 
-import json
-import os
-import zipfile
 from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
-
-
-def _algorithm_classes() -> dict[str, type[BaseAlgorithm]]:
-    import sb3_contrib
-    import stable_baselines3 as sb3
-
-    return {
-        "a2c": sb3.A2C,
-        "ddpg": sb3.DDPG,
-        "dqn": sb3.DQN,
-        "ppo": sb3.PPO,
-        "sac": sb3.SAC,
-        "td3": sb3.TD3,
-        "ars": sb3_contrib.ARS,
-        "crossq": sb3_contrib.CrossQ,
-        "qrdqn": sb3_contrib.QRDQN,
-        "tqc": sb3_contrib.TQC,
-        "trpo": sb3_contrib.TRPO,
-    }
-
-
-def guess_algo(path: str) -> str:
-    """
-    Guess the SB3 algorithm of a saved model from its file name prefix (``tqc_Hopper.zip`` -> ``tqc``).
-
-    :param path: Path to the model file
-    :return: Lower-case algorithm name
-    """
-    name = os.path.basename(path).lower()
-    for algo in sorted(_algorithm_classes(), key=len, reverse=True):
-        if name.startswith((algo + "_", algo + "-", algo + ".")):
-            return algo
-    raise ValueError(
-        f"Cannot guess the algorithm of {path!r} from its file name; pass --algo (algo=...), "
-        f"one of {sorted(_algorithm_classes())}"
-    )
-
-
-def _saved_shapes(path: str) -> tuple[Any, Any]:
-    """Shapes of the observation and action spaces recorded in an SB3 model file (None where unknown)."""
-    try:
-        with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data"))
-    except (KeyError, ValueError, zipfile.BadZipFile):
-        return None, None
-
-    def shape(key: str) -> Any:
-        entry = data.get(key)
-        return tuple(entry["shape"]) if isinstance(entry, dict) and isinstance(entry.get("shape"), list) else None
-
-    return shape("observation_space"), shape("action_space")
-
-
-def check_spaces(path: str, observation_space: gym.Space, action_space: gym.Space) -> None:
-    """
-    Check that a saved SB3 model was trained with spaces of the same shapes as the environment's.
-
-    :param path: Path to the model file
-    :param observation_space: The environment's observation space
-    :param action_space: The environment's action space
-    """
-    saved_obs, saved_action = _saved_shapes(path)
-    for kind, saved, space in (("observation", saved_obs, observation_space), ("action", saved_action, action_space)):
-        if saved is not None and not isinstance(space, gym.spaces.Dict) and tuple(saved) != space.shape:
-            raise ValueError(
-                f"Policy {path!r} was trained with {kind}s of shape {tuple(saved)}, "
-                f"but the environment's {kind} space is {space} (shape {space.shape})"
-            )
-
-
-def load_sb3_model(
-    path: str,
-    observation_space: gym.Space,
-    action_space: gym.Space,
-    algo: str | None = None,
-    device: str = "cpu",
-) -> BaseAlgorithm:
-    """
-    Load an SB3 model for inference, also one trained on an older environment version or on the old ``gym`` package.
-
-    :param path: Path to the ``.zip`` model file
-    :param observation_space: The environment's observation space (replaces the pickled one)
-    :param action_space: The environment's action space (replaces the pickled one)
-    :param algo: Algorithm name (``sac``, ``tqc``, ...); None: guessed from the file name
-    :param device: Torch device
-    :return: The loaded model
-    """
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"Policy file not found: {path!r}")
-    algo = (algo or guess_algo(path)).lower()
-    classes = _algorithm_classes()
-    if algo not in classes:
-        raise ValueError(f"Unknown algorithm {algo!r}, expected one of {sorted(classes)}")
-    check_spaces(path, observation_space, action_space)
-    custom_objects = {
-        "observation_space": observation_space,
-        "action_space": action_space,
-        "learning_rate": 0.0,
-        "lr_schedule": lambda _: 0.0,
-    }
-    try:
-        return classes[algo].load(path, custom_objects=custom_objects, device=device)
-    except RuntimeError as e:
-        if "size mismatch" in str(e) or "state_dict" in str(e):
-            raise ValueError(
-                f"Policy {path!r} ({algo}) does not fit the environment spaces "
-                f"(observations {observation_space}, actions {action_space}): {e}"
-            ) from e
-        raise
 
 
 class Teacher:
@@ -263,37 +151,3 @@ class NoisyTeacher(Teacher):
             "noise_sigma": self.noise_sigma,
             "random_prob": self.random_prob,
         }
-
-
-def make_teacher(
-    policy: str | Teacher | BaseAlgorithm | Callable[[Any], Any],
-    env: gym.Env,
-    algo: str | None = None,
-    deterministic: bool = True,
-) -> Teacher:
-    """
-    Build a teacher from a name, a model file, a model or a function.
-
-    :param policy: ``"random"`` (uniform), ``"maze"`` (scripted PointMaze controller), a path to an SB3 ``.zip``,
-        an SB3 model, a ``Teacher`` or a function ``observation -> action``
-    :param env: The environment the teacher acts in
-    :param algo: SB3 algorithm of a model file (None: guessed from the file name)
-    :param deterministic: Deterministic actions for SB3 models
-    :return: The teacher
-    """
-    if isinstance(policy, Teacher):
-        return policy
-    if isinstance(policy, BaseAlgorithm):
-        return SB3Teacher(policy, deterministic=deterministic)
-    if isinstance(policy, str):
-        if policy == "random":
-            return RandomTeacher(env.action_space)
-        if policy == "maze":
-            from sb3_moorl.datasets.maze import MazeController
-
-            return MazeController(env)
-        model = load_sb3_model(policy, env.observation_space, env.action_space, algo=algo)
-        return SB3Teacher(model, deterministic=deterministic, path=policy)
-    if callable(policy):
-        return CallableTeacher(policy)
-    raise TypeError(f"Unsupported policy {policy!r}")

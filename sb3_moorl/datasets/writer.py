@@ -14,6 +14,10 @@ from gymnasium.envs.registration import EnvSpec
 from minari.data_collector import EpisodeBuffer
 from minari.storage.datasets_root_dir import get_dataset_path
 
+from sb3_moorl.datasets.envs import ensure_env_registered
+from sb3_moorl.datasets.scoring import read_reference_scores
+from sb3_moorl.datasets.store import minari_store
+
 # Warnings Minari emits for optional metadata left unset
 _MINARI_NONE_WARNINGS = r"`(code_permalink|author|author_email|algorithm_name|description|eval_env)` is set to None"
 
@@ -23,22 +27,6 @@ COLLECTION_METADATA_KEY = "sb3_moorl_collection"
 
 class DatasetExistsError(FileExistsError):
     """Raised when a dataset id is already used locally and overwriting was not asked for."""
-
-
-def ensure_env_registered(env_id: str) -> None:
-    """
-    Register the gymnasium-robotics environments when ``env_id`` is one of them (PointMaze, AntMaze, ...).
-
-    :param env_id: Gymnasium environment id
-    """
-    if env_id in gym.registry:
-        return
-    try:
-        import gymnasium_robotics
-
-        gym.register_envs(gymnasium_robotics)
-    except ImportError:  # pragma: no cover
-        pass
 
 
 def dataset_exists(dataset_id: str) -> bool:
@@ -315,7 +303,7 @@ def combine_datasets(
         raise ValueError("The combined dataset id must differ from the source ids")
     for source_id in dataset_ids:
         if not dataset_exists(source_id):
-            raise FileNotFoundError(f"No local Minari dataset with id {source_id!r} in {get_dataset_path()}")
+            raise FileNotFoundError(f"No local Minari dataset with id {source_id!r} in {minari_store()}")
     check_dataset_id(dataset_id, overwrite=overwrite)
     sources = [minari.load_dataset(source_id) for source_id in dataset_ids]
     first = sources[0]
@@ -329,13 +317,14 @@ def combine_datasets(
 
     metadata = first.storage.metadata
     if ref_min_score is None and ref_max_score is None:
-        ref_min_score, ref_max_score = metadata.get("ref_min_score"), metadata.get("ref_max_score")
+        first_refs = read_reference_scores(first)
+        ref_min_score, ref_max_score = first_refs or (None, None)
         for other in sources[1:]:
-            other_refs = (other.storage.metadata.get("ref_min_score"), other.storage.metadata.get("ref_max_score"))
-            if other_refs != (ref_min_score, ref_max_score):
+            other_refs = read_reference_scores(other)
+            if other_refs != first_refs:
                 warnings.warn(
-                    f"Reference scores differ between {first.id!r} {(ref_min_score, ref_max_score)} and "
-                    f"{other.id!r} {other_refs}; using the first dataset's"
+                    f"Reference scores differ between {first.id!r} {first_refs} and {other.id!r} {other_refs}; "
+                    "using the first dataset's"
                 )
     if description is None:
         description = "Concatenation of " + " + ".join(dataset_ids) + "."

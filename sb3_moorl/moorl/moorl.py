@@ -648,11 +648,12 @@ class MOORL(OffPolicyAlgorithm):
 
     def _warn_if_meta_step_is_zero(self, meta_lr: float) -> None:
         # The last train() of the horizon runs at the anneal's end value, 0 by default: that is the schedule. Warn
-        # where a zero step would go unnoticed: train() outside learn(), or learning past the horizon.
+        # where a zero step would go unnoticed: train() outside learn(), or a learn() call that runs past the horizon.
         if not self.meta_update or meta_lr != 0.0:
             return
         horizon = self.meta_step_horizon
-        if self._in_learn and horizon is not None and self.num_timesteps <= horizon:
+        # Inside a learn() call that ends at the horizon, a last rollout may overshoot it (train_freq in episodes)
+        if self._in_learn and horizon is not None and self._total_timesteps <= horizon:
             return
         warnings.warn(
             f"MOORL's meta step size is 0 (num_timesteps={self.num_timesteps}, meta step horizon={horizon}): "

@@ -20,8 +20,11 @@ _OFFLINE_WAYS = (
 )
 
 
-def _store_path() -> str:
-    return os.environ.get("MINARI_DATASETS_PATH", os.path.join("~", ".minari", "datasets"))
+def _minari_store() -> str:
+    # Imported here: importing the datasets package at `import sb3_moorl` time is not needed for training
+    from sb3_moorl.datasets.store import minari_store
+
+    return minari_store()
 
 
 def load_minari_dataset(
@@ -47,13 +50,13 @@ def load_minari_dataset(
             raise ConnectionError(
                 f"Could not download offline dataset '{dataset_id}' from Minari's remote "
                 f"({type(error).__name__}: {error}). Without network: copy the dataset into the local Minari store "
-                f"({_store_path()}) and train with `download_dataset=False`, {_OFFLINE_WAYS}."
+                f"({_minari_store()}) and train with `download_dataset=False`, {_OFFLINE_WAYS}."
             ) from error
     try:
         dataset = minari.load_dataset(dataset_id)
     except FileNotFoundError as error:
         raise FileNotFoundError(
-            f"Offline dataset '{dataset_id}' is not in the local Minari store ({_store_path()}). "
+            f"Offline dataset '{dataset_id}' is not in the local Minari store ({_minari_store()}). "
             f"Download it with `minari download {dataset_id}` (or pass `download_dataset=True`), "
             f"{_OFFLINE_WAYS}."
         ) from error

@@ -13,10 +13,8 @@ stored locally with reference scores (``ref_min_score`` / ``ref_max_score``).
 
 import argparse
 import glob
-import json
 import os
 import sys
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,6 +24,8 @@ import yaml
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from sb3_moorl.datasets.sb3_models import read_model_data
+from sb3_moorl.datasets.scoring import normalized_score
 from sb3_moorl.zoo.experiment import RUN_SEPARATOR, RunName, dataset_slug
 from sb3_moorl.zoo.hyperparams import read_dataset_info
 from sb3_moorl.zoo.registration import ALGO_NAME, register_moorl
@@ -122,9 +122,7 @@ def saved_dataset_id(model_path: str) -> str | None:
     :param model_path: A saved MOORL model (.zip)
     :return: Its ``offline_dataset_id``, read without loading the model
     """
-    with zipfile.ZipFile(model_path) as archive:
-        data = json.loads(archive.read("data"))
-    dataset_id = data.get("offline_dataset_id")
+    dataset_id = read_model_data(model_path).get("offline_dataset_id")
     return dataset_id if isinstance(dataset_id, str) else None
 
 
@@ -194,8 +192,7 @@ def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
     info = read_dataset_info(result.dataset_id) if result.dataset_id is not None else None
     if info is not None and info.has_reference_scores and result.episode_returns:
         assert info.ref_min_score is not None and info.ref_max_score is not None
-        returns = np.asarray(result.episode_returns)
-        scores = 100.0 * (returns - info.ref_min_score) / (info.ref_max_score - info.ref_min_score)
+        scores = normalized_score(np.asarray(result.episode_returns), info.ref_min_score, info.ref_max_score)
         result.normalized_scores = [float(score) for score in scores]
         print(
             f"Normalized score: {np.mean(scores):.2f} +/- {np.std(scores):.2f} over {len(scores)} episodes "

@@ -19,6 +19,9 @@ from gymnasium.envs.registration import EnvSpec
 from rl_zoo3.utils import get_class_by_name
 from stable_baselines3.common.utils import LinearSchedule
 
+from sb3_moorl.datasets.scoring import read_reference_scores
+from sb3_moorl.datasets.store import minari_store
+
 CONFIG_NAME = os.path.join("zoo_hyperparams", "moorl.yml")
 
 # Keys RL Zoo's ExperimentManager consumes itself (everything else goes to the model's constructor)
@@ -165,14 +168,13 @@ def read_dataset_info(dataset_id: str) -> DatasetInfo | None:
         return None
     # Minari keeps the evaluation environment's spec apart from the collection one's (not in `dataset.spec`)
     spec: EnvSpec | None = getattr(dataset, "_eval_env_spec", None) or dataset.spec.env_spec
-    metadata = dataset.storage.metadata
-    ref_min, ref_max = metadata.get("ref_min_score"), metadata.get("ref_max_score")
+    ref_min, ref_max = read_reference_scores(dataset) or (None, None)
     return DatasetInfo(
         dataset_id=dataset_id,
         env_id=None if spec is None else spec.id,
         env_kwargs={} if spec is None else spec_env_kwargs(spec),
-        ref_min_score=None if ref_min is None else float(ref_min),
-        ref_max_score=None if ref_max is None else float(ref_max),
+        ref_min_score=ref_min,
+        ref_max_score=ref_max,
     )
 
 
@@ -198,8 +200,3 @@ def resolve_env(dataset_id: str, info: DatasetInfo | None, config: dict[str, dic
         return str(entry["env"])
     where = "not in the local Minari store" if info is None else "without an environment spec"
     raise ValueError(f"Dataset {dataset_id!r} is {where} and has no hyperparameter entry with `env:`: pass --env")
-
-
-def minari_store() -> str:
-    """:return: The local Minari store (``MINARI_DATASETS_PATH``, default ``~/.minari/datasets``)"""
-    return os.environ.get("MINARI_DATASETS_PATH", os.path.join("~", ".minari", "datasets"))

@@ -1,0 +1,121 @@
+"""A dataset's summary: size, returns of the collecting policy, normalised score, and the target it was made for."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import minari
+import numpy as np
+
+from sb3_moorl.datasets.scoring import normalized_score, read_reference_scores
+from sb3_moorl.datasets.writer import COLLECTION_METADATA_KEY
+
+# Entries of the collection metadata that are too long for the summary's "made with" line
+_NOT_SUMMARISED = ("cut_episodes", "calibration", "sources", "target", "training")
+
+
+@dataclass
+class DatasetSummary:
+    """
+    Summary of a dataset: size, returns of the collecting policy and their normalised score.
+
+    ``target_normalized_score`` is the normalised score a medium (or medium-replay) dataset was made for, and
+    ``reached_normalized_score`` what the noise calibration (or the training's last evaluation) reached,
+    measured on its own episodes; ``normalized_score`` is the dataset's.
+    """
+
+    dataset_id: str
+    env_id: str | None
+    n_episodes: int
+    n_steps: int
+    mean_return: float
+    std_return: float
+    n_scored_episodes: int
+    ref_min_score: float | None = None
+    ref_max_score: float | None = None
+    normalized_score: float | None = None
+    success_rate: float | None = None
+    size_mb: float | None = None
+    collection: dict[str, Any] = field(default_factory=dict)
+    target_normalized_score: float | None = None
+    reached_normalized_score: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """:return: The summary as a JSON-serialisable dict"""
+        return asdict(self)
+
+    def __str__(self) -> str:
+        lines = [
+            f"dataset:          {self.dataset_id} ({self.env_id})",
+            f"episodes / steps: {self.n_episodes} / {self.n_steps}",
+            f"return:           {self.mean_return:.2f} +/- {self.std_return:.2f} (over {self.n_scored_episodes} episodes)",
+        ]
+        if self.normalized_score is not None:
+            lines.append(
+                f"normalized score: {self.normalized_score:.1f} "
+                f"(ref_min_score {self.ref_min_score:.2f}, ref_max_score {self.ref_max_score:.2f})"
+            )
+        else:
+            lines.append("normalized score: n/a (no reference scores)")
+        target = self.collection.get("target")
+        if self.target_normalized_score is not None and isinstance(target, dict):
+            lines.append(
+                f"target:           normalized score {self.target_normalized_score:.1f}; "
+                f"the {target.get('reached_by', 'collection')} reached {self.reached_normalized_score:.1f}"
+            )
+        if self.success_rate is not None:
+            lines.append(f"success rate:     {100 * self.success_rate:.1f}%")
+        if self.size_mb is not None:
+            lines.append(f"size on disk:     {self.size_mb:.2f} MB")
+        made = {key: value for key, value in self.collection.items() if key not in _NOT_SUMMARISED}
+        if made:
+            lines.append(f"made with:        {json.dumps(made, default=str)}")
+        return "\n".join(lines)
+
+
+def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
+    """
+    Summarise a dataset: episodes, steps, mean return, normalised score, success rate and size.
+
+    Episodes cut short by the collection's step budget (listed in the metadata) are left out of the returns.
+
+    :param dataset: A Minari dataset or a local dataset id
+    :return: The summary
+    """
+    if isinstance(dataset, str):
+        dataset = minari.load_dataset(dataset)
+    metadata = dataset.storage.metadata
+    collection = dict(metadata.get(COLLECTION_METADATA_KEY) or {})
+    cut = set(collection.get("cut_episodes", []))
+    returns, successes = [], []
+    for episode in dataset.iterate_episodes():
+        if episode.id not in cut:
+            returns.append(float(np.sum(episode.rewards)))
+        if isinstance(episode.infos, dict) and "success" in episode.infos:
+            successes.append(bool(np.any(episode.infos["success"])))
+    if not returns:  # every episode was cut: score them anyway
+        returns = [float(np.sum(episode.rewards)) for episode in dataset.iterate_episodes()]
+    ref_scores = read_reference_scores(metadata)
+    mean_return = float(np.mean(returns))
+    score = None if ref_scores is None else float(normalized_score(mean_return, *ref_scores))
+    target = collection.get("target")
+    target = target if isinstance(target, dict) else {}
+    return DatasetSummary(
+        dataset_id=dataset.id,
+        env_id=dataset.env_spec.id if dataset.env_spec is not None else None,
+        n_episodes=dataset.total_episodes,
+        n_steps=dataset.total_steps,
+        mean_return=mean_return,
+        std_return=float(np.std(returns)),
+        n_scored_episodes=len(returns),
+        ref_min_score=None if ref_scores is None else ref_scores[0],
+        ref_max_score=None if ref_scores is None else ref_scores[1],
+        normalized_score=score,
+        success_rate=float(np.mean(successes)) if successes else None,
+        size_mb=float(dataset.storage.get_size()),
+        collection=collection,
+        target_normalized_score=target.get("normalized_score"),
+        reached_normalized_score=target.get("reached_normalized_score"),
+    )

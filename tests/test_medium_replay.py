@@ -1,0 +1,145 @@
+"""
+medium-replay datasets (issue #16): every transition of MOORL(meta_update=False) trained online until it reaches the
+target score. A tiny agent on ``conftest.ActionRewardEnv("distance")`` (reward -(a - 0.6)^2, 10-step episodes)
+reaches 90% of the teacher's score in a few hundred steps.
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import push_right
+
+from sb3_moorl.datasets import (
+    COLLECTION_METADATA_KEY,
+    TargetNotReachedError,
+    collect_dataset,
+    dataset_exists,
+    summarize_dataset,
+    train_to_score,
+)
+from sb3_moorl.datasets.__main__ import main
+
+ENV_ID = "sb3_moorl_tests/ActionDistance-v0"
+LENGTH = 10
+# A small, quick agent: random actions for 100 steps, then one SAC step per environment step
+TRAIN_KWARGS = dict(
+    learning_starts=100, batch_size=32, inner_steps=1, learning_rate=3e-3, policy_kwargs=dict(net_arch=[16, 16]), device="cpu"
+)
+# Random actions: E[(a - 0.6)^2] = 1/3 + 0.36 per step; the teacher (a = 1): 0.16 per step
+REF_MIN, REF_MAX = -LENGTH * (1 / 3 + 0.36), -LENGTH * 0.16
+FAST = dict(ref_random_episodes=20, ref_episodes=1, progress=False, verbose=0)
+
+
+def _env():
+    return gym.make(ENV_ID, length=LENGTH)
+
+
+def test_the_dataset_is_the_whole_training_in_order():
+    run = train_to_score(
+        _env(),
+        _env(),
+        ref_min_score=REF_MIN,
+        ref_max_score=REF_MAX,
+        target_fraction=0.9,
+        max_steps=3000,
+        seed=1,
+        eval_freq=50,
+        eval_episodes=2,
+        train_kwargs=TRAIN_KWARGS,
+    )
+    model = run.model
+    assert run.reached and model.meta_update is False and model.offline_dataset_id is None
+    # Stopped at the first evaluation that reached the target
+    scores = [evaluation["normalized_score"] for evaluation in run.evaluations]
+    assert scores[-1] >= 90.0 and all(score < 90.0 for score in scores[:-1])
+    assert [evaluation["timesteps"] for evaluation in run.evaluations] == [50.0 * (i + 1) for i in range(len(scores))]
+    assert len(scores) >= 3  # the untrained agent (random warm-up until step 100) did not reach it
+    assert run.evaluations[-1]["timesteps"] == model.num_timesteps
+
+    # Every transition the agent made, in order: the replay buffer's (which lacks the very last step, made just
+    # before the callback stopped training)
+    episodes = run.episodes
+    n_steps = sum(len(episode["rewards"]) for episode in episodes)
+    assert n_steps == model.num_timesteps
+    buffer = model.replay_buffer
+    assert buffer.pos == n_steps - 1
+    observations = np.concatenate([episode["observations"][:-1] for episode in episodes])
+    next_observations = np.concatenate([episode["observations"][1:] for episode in episodes])
+    actions = np.concatenate([episode["actions"] for episode in episodes])
+    rewards = np.concatenate([episode["rewards"] for episode in episodes])
+    n = buffer.pos
+    np.testing.assert_array_equal(observations[:n], buffer.observations[:n, 0])
+    np.testing.assert_array_equal(next_observations[:n], buffer.next_observations[:n, 0])
+    np.testing.assert_allclose(actions[:n], buffer.actions[:n, 0], rtol=1e-6)  # actions in [-1, 1]: not rescaled
+    np.testing.assert_allclose(rewards[:n], buffer.rewards[:n, 0], rtol=1e-6)
+    # Episodes: the time limit's, whole, except the last one, cut by the stop (marked truncated)
+    assert all(len(episode["rewards"]) == LENGTH and episode["truncations"][-1] for episode in episodes[:-1])
+    assert not any(episode["cut"] for episode in episodes[:-1])
+    last = episodes[-1]
+    assert last["truncations"][-1] and last["cut"] == (len(last["rewards"]) < LENGTH)
+    assert episodes[0]["seed"] == 1  # the first reset is the agent's seed
+    assert run.train_kwargs["policy"] == "MlpPolicy" and run.train_kwargs["inner_steps"] == 1
+
+
+def test_collect_medium_replay():
+    dataset = collect_dataset(
+        ENV_ID,
+        push_right,
+        n_steps=3000,
+        dataset_id="test/distance/medium-replay-v0",
+        quality="medium-replay",
+        env_kwargs={"length": LENGTH},
+        target_fraction=0.9,
+        train_kwargs=TRAIN_KWARGS,
+        eval_freq=50,
+        eval_episodes=2,
+        **FAST,
+    )
+    metadata = dataset.storage.metadata
+    info = metadata[COLLECTION_METADATA_KEY]
+    training = info["training"]
+    assert info["quality"] == "medium-replay" and info["max_steps"] == 3000
+    assert info["n_steps"] == dataset.total_steps == training["evaluations"][-1]["timesteps"] < 3000
+    assert training["algorithm"] == "MOORL" and training["meta_update"] is False and training["offline_dataset"] is None
+    assert training["train_kwargs"] == {"policy": "MlpPolicy", **TRAIN_KWARGS}
+    assert (training["eval_freq"], training["eval_episodes"]) == (50, 2)
+    # Reference scores measured as for the other qualities: random policy, and the teacher (a = 1, -0.16 a step)
+    assert metadata["ref_max_score"] == pytest.approx(REF_MAX)
+    assert metadata["ref_min_score"] < metadata["ref_max_score"]
+    assert "replay buffer" in metadata["algorithm_name"] and "every transition, in order" in metadata["description"].lower()
+    summary = summarize_dataset(dataset)
+    assert summary.target_normalized_score == pytest.approx(90.0)
+    assert summary.reached_normalized_score == training["evaluations"][-1]["normalized_score"] >= 90.0
+    assert f"the training (evaluation at step {dataset.total_steps}) reached" in str(summary)
+    assert dataset.env_spec.id == ENV_ID and dataset.env_spec.kwargs["length"] == LENGTH
+
+
+def test_target_not_reached_writes_nothing(capsys):
+    kwargs = dict(quality="medium-replay", env_kwargs={"length": LENGTH}, train_kwargs=TRAIN_KWARGS, eval_freq=50)
+    with pytest.raises(
+        TargetNotReachedError, match=r"did not reach the target normalised score 99\.0.*--steps.*--target-fraction"
+    ):
+        collect_dataset(
+            ENV_ID,
+            push_right,
+            n_steps=120,
+            dataset_id="test/distance/mr-v0",
+            target_fraction=0.99,
+            eval_episodes=1,
+            **kwargs,
+            **FAST,
+        )
+    assert not dataset_exists("test/distance/mr-v0")
+    with pytest.raises(ValueError, match="must not set"):
+        collect_dataset(
+            ENV_ID,
+            push_right,
+            n_steps=120,
+            dataset_id="test/distance/mr-v0",
+            **{**kwargs, "train_kwargs": {"meta_update": True}},
+            **FAST,
+        )
+    # No teacher and no reference score: refused before training
+    with pytest.raises(SystemExit) as error:
+        main(["collect", "--env", ENV_ID, "--quality", "medium-replay", "--id", "test/distance/mr-v0", "--quiet"])
+    assert error.value.code == 2 and "--ref-max-score" in capsys.readouterr().err
