@@ -209,6 +209,7 @@ def run_cell(
 
     model_options = constructor_hyperparams(dict(options))
     ref_min, ref_max = get_reference_scores(task.dataset_id)
+    commit = _git_commit()  # the code this process runs: read at the start, not when the cell ends
     folder = checkpoint_folder(task_name, method, seed)
     checkpoint = read_checkpoint(folder)
     if checkpoint is None:
@@ -326,7 +327,7 @@ def run_cell(
         "ref_max_score": ref_max,
         "wall_time_s": round(elapsed, 1),
         "resumed_at": resumed_at,
-        "commit": _git_commit(),
+        "commit": commit,
         "versions": {
             "sb3_moorl": sb3_moorl.__version__,
             "stable_baselines3": stable_baselines3.__version__,
