@@ -415,6 +415,8 @@ def command_datasets(args: argparse.Namespace) -> None:
     """Build the datasets of the tasks with the project's collector (scripts/build_datasets.sh)."""
     script = os.path.join(HERE, os.pardir, "scripts", "build_datasets.sh")
     env = {**os.environ, "DATASETS": "hopper halfcheetah walker2d pointmaze mountaincar", "STEPS": str(args.steps)}
+    # The grid's qualities: medium-replay (a training run per environment, hours) is not one of its tasks
+    env.setdefault("LEVELS", "random medium expert medium-expert")
     env.setdefault("AGENTS_DIR", os.path.join(HERE, os.pardir, os.pardir, "shared", "agents"))
     subprocess.run(["bash", script], env=env, check=True)
 
