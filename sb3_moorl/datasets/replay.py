@@ -25,8 +25,8 @@ if TYPE_CHECKING:
     from sb3_moorl import MOORL
 
 # MOORL's arguments for medium-replay, on top of its defaults (K = 4 SAC steps per environment step, batch 256,
-# lr 3e-4, 2 x 256 networks): those of the benchmarks' `sac` method and zoo_hyperparams/moorl.yml (uniform random
-# actions for the first 10K steps, RL Zoo's SAC MuJoCo value)
+# lr 3e-4, 2 x 256 networks, as the benchmarks' `sac` method): zoo_hyperparams/moorl.yml's uniform random actions
+# for the first 10K steps (RL Zoo's SAC MuJoCo value; the benchmarks' cells start learning after 100)
 DEFAULT_TRAIN_KWARGS: dict[str, Any] = {"learning_starts": 10_000}
 
 
