@@ -271,21 +271,28 @@ class OfflineBuffer:
         """
         if self.n_steps > 1:
             return self._get_n_step_samples(index, env)
-        obs_index = self.obs_index[index]
-        observations = self._gather_observations(obs_index)
-        next_observations = self._gather_observations(obs_index + 1)
         rewards = self.rewards[index]
+        if env is not None:
+            rewards = self._normalize_reward(rewards, env)
+        return self._make_samples(index, index, rewards, env)
+
+    def _make_samples(
+        self, index: th.Tensor, last: th.Tensor, rewards: th.Tensor, env: VecNormalize | None, **discounts: th.Tensor
+    ) -> Samples:
+        """Samples of the transitions ``index`` whose next observation is that of transition ``last`` (n-step)."""
+        observations = self._gather_observations(self.obs_index[index])
+        next_observations = self._gather_observations(self.obs_index[last] + 1)
         if env is not None:
             observations = self._normalize_obs(observations, env)
             next_observations = self._normalize_obs(next_observations, env)
-            rewards = self._normalize_reward(rewards, env)
         samples_class = DictReplayBufferSamples if isinstance(observations, dict) else ReplayBufferSamples
         return samples_class(
             observations=observations,  # type: ignore[arg-type]
             actions=self.actions[index],
             next_observations=next_observations,  # type: ignore[arg-type]
-            dones=self.dones[index],
+            dones=self.dones[last],  # terminations only: a truncation is bootstrapped
             rewards=rewards,
+            **discounts,
         )
 
     def _get_n_step_samples(self, index: th.Tensor, env: VecNormalize | None = None) -> Samples:
@@ -305,21 +312,7 @@ class OfflineBuffer:
         n_step_returns = (rewards * step_discounts * mask).sum(dim=1, keepdim=True)
         # gamma ** m for the m rewards summed: the discount of the bootstrapped value
         discounts = self.gamma ** mask.sum(dim=1, keepdim=True).to(th.float32)
-        last = index + end_step
-        observations = self._gather_observations(self.obs_index[index])
-        next_observations = self._gather_observations(self.obs_index[last] + 1)
-        if env is not None:
-            observations = self._normalize_obs(observations, env)
-            next_observations = self._normalize_obs(next_observations, env)
-        samples_class = DictReplayBufferSamples if isinstance(observations, dict) else ReplayBufferSamples
-        return samples_class(
-            observations=observations,  # type: ignore[arg-type]
-            actions=self.actions[index],
-            next_observations=next_observations,  # type: ignore[arg-type]
-            dones=self.dones[last],  # terminations only: a truncation is bootstrapped
-            rewards=n_step_returns,
-            discounts=discounts,
-        )
+        return self._make_samples(index, index + end_step, n_step_returns, env, discounts=discounts)
 
     def _normalize_obs(self, obs: TensorOrDict, env: VecNormalize) -> TensorOrDict:
         """Torch version of ``VecNormalize.normalize_obs`` (statistics are not updated)."""
