@@ -13,6 +13,8 @@ sessions and machines.
     python benchmarks/learning.py report              # table (markdown) and curves (PNG) from the finished cells
     python benchmarks/learning.py list                # which cells are done / missing
     python benchmarks/learning.py list --commands | parallel -j 2   # one command per missing cell, any scheduler
+    python benchmarks/learning.py run --grid screening   # issue #18: meta-step variants, 2 tuning tasks x 2 seeds
+    python benchmarks/learning.py run --grid long        # issue #18: 100K (and one 300K) cells, resumable
 
 Methods (one class, four settings, same gradient budget: 4 SAC gradient steps per environment step):
 ``sac`` (online only, ``meta_update=False``), ``symmetric`` (every batch half offline, half online, no
@@ -69,6 +71,19 @@ TASKS: dict[str, Task] = {
         kwargs=dict(clipped_double_q=False, entropy_backup=False, reward_shift=-1.0),
     ),
 }
+# The 30K grid's tasks; the longer budgets below reuse their datasets (issue #18)
+MAIN_TASKS = tuple(TASKS)
+# Longer budgets (issue #18): about 70 min (100K) and 3.5 h (300K) per cell on one core, so these cells checkpoint
+# every 10K steps and resume (``run_cell``); each names the 30K task it lengthens
+LONG_TASKS = {"halfcheetah-medium-100k": "halfcheetah-medium", "walker2d-medium-100k": "walker2d-medium"}
+LONGEST_TASK = {"halfcheetah-medium-300k": "halfcheetah-medium"}  # one pair, seed 0, if time is left
+TASKS.update(
+    {
+        "halfcheetah-medium-100k": Task("HalfCheetah-v5", "local/halfcheetah/medium-v0", 100_000),
+        "walker2d-medium-100k": Task("Walker2d-v5", "local/walker2d/medium-v0", 100_000),
+        "halfcheetah-medium-300k": Task("HalfCheetah-v5", "local/halfcheetah/medium-v0", 300_000, eval_freq=10_000),
+    }
+)
 
 METHODS: dict[str, dict[str, Any]] = {
     "sac": dict(meta_update=False, offline=False),
@@ -112,6 +127,23 @@ MAIN_METHODS = ("sac", "symmetric", "moorl", "moorl-paper-horizon")
 ABLATION_TASK = "hopper-medium"
 ABLATION_METHODS = ("moorl-k2", "moorl", "moorl-k6")
 SEEDS = (0, 1, 2)
+# Issue #18 protocol: screen on the two tuning tasks with 2 seeds, against the references of the main grid (the
+# same seeds), then validate the chosen variant on the other tasks with 3 seeds
+SCREENING_TASKS = ("hopper-medium", "halfcheetah-medium")
+SCREENING_REFERENCES = ("symmetric", "moorl")
+SCREENING_METHODS = (
+    "moorl-paper-horizon",
+    "moorl-lookahead",
+    "moorl-critic-meta",
+    "moorl-actor-meta",
+    "moorl-adam-1.2e-3",
+    "moorl-adam-1.2e-3-paper-horizon",
+    "moorl-symmetric-paper-horizon",
+    "alternate-lr-1.5e-4",
+)
+SCREENING_SEEDS = (0, 1)
+# Method names as in the 30K grid, so the report pairs them
+LONG_METHODS = ("moorl", "symmetric")
 
 
 def set_results_folder(folder: str) -> None:
@@ -128,9 +160,29 @@ def cell_path(task: str, method: str, seed: int) -> str:
 
 
 def default_grid() -> list[tuple[str, str, int]]:
-    grid = [(task, method, seed) for task in TASKS for method in MAIN_METHODS for seed in SEEDS]
+    grid = [(task, method, seed) for task in MAIN_TASKS for method in MAIN_METHODS for seed in SEEDS]
     grid += [(ABLATION_TASK, method, seed) for method in ABLATION_METHODS if method != "moorl" for seed in SEEDS]
     return grid
+
+
+def screening_grid() -> list[tuple[str, str, int]]:
+    """Issue #18's screening cells (the references' cells are the main grid's)."""
+    return [
+        (task, method, seed)
+        for seed in SCREENING_SEEDS
+        for task in SCREENING_TASKS
+        for method in SCREENING_METHODS
+        if method not in MAIN_METHODS  # e.g. the paper horizon: already in the main grid, with 3 seeds
+    ]
+
+
+def long_grid() -> list[tuple[str, str, int]]:
+    """Issue #18's longer budgets: 100K steps with 3 seeds, then one 300K pair."""
+    grid = [(task, method, seed) for task in LONG_TASKS for method in LONG_METHODS for seed in SEEDS]
+    return grid + [(task, method, 0) for task in LONGEST_TASK for method in LONG_METHODS]
+
+
+GRIDS = {"main": default_grid, "screening": screening_grid, "long": long_grid}
 
 
 def _git_commit() -> str:
@@ -348,12 +400,12 @@ def run_cell(
 
 def command_run(args: argparse.Namespace) -> None:
     if args.methods:  # an explicit product, investigation methods included
-        tasks, seeds = args.tasks or list(TASKS), args.seeds or list(SEEDS)
+        tasks, seeds = args.tasks or list(MAIN_TASKS), args.seeds or list(SEEDS)
         grid = [(task, method, seed) for task in tasks for method in args.methods for seed in seeds]
     else:
         grid = [
             cell
-            for cell in default_grid()
+            for cell in GRIDS[args.grid]()
             if (not args.tasks or cell[0] in args.tasks) and (not args.seeds or cell[2] in args.seeds)
         ]
     todo = [cell for cell in grid if not os.path.exists(cell_path(*cell))]
@@ -402,11 +454,15 @@ def cell_command(task: str, method: str, seed: int, store: str) -> str:
 
 
 def command_list(args: argparse.Namespace) -> None:
-    for cell in default_grid():
+    for cell in GRIDS[args.grid]():
         done = os.path.exists(cell_path(*cell))
         if args.commands:
             if not done:
                 print(cell_command(*cell, store=args.store))
+            continue
+        checkpoint = None if done else read_checkpoint(checkpoint_folder(*cell))
+        if checkpoint is not None:  # an interrupted cell: its command resumes it
+            print(f"started {cell_name(*cell)} (checkpoint at {checkpoint['num_timesteps']} steps)")
         else:
             print(("done    " if done else "missing ") + cell_name(*cell))
 
@@ -428,6 +484,7 @@ def main() -> None:
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run the missing cells")
     run.add_argument("--jobs", type=int, default=2)
+    run.add_argument("--grid", choices=list(GRIDS), default="main", help="which grid (without --methods)")
     run.add_argument("--tasks", nargs="*", choices=list(TASKS))
     run.add_argument("--methods", nargs="*", choices=list(METHODS))
     run.add_argument("--seeds", nargs="*", type=int)
@@ -441,7 +498,8 @@ def main() -> None:
     cell.add_argument("--timesteps", type=int, default=0, help="override the task's budget (smoke runs)")
     cell.add_argument("--eval-freq", type=int, default=0, help="override the task's evaluation frequency")
     sub.add_parser("report", help="rebuild the table and the plots from the finished cells")
-    listing = sub.add_parser("list", help="list done and missing cells")
+    listing = sub.add_parser("list", help="list done, started (checkpointed) and missing cells")
+    listing.add_argument("--grid", choices=list(GRIDS), default="main")
     listing.add_argument(
         "--commands",
         action="store_true",
@@ -459,9 +517,38 @@ def main() -> None:
     elif args.command == "cell":
         run_cell(args.task, args.method, args.seed, args.progress_bar, args.timesteps, args.eval_freq)
     elif args.command == "report":
-        from learning_report import write_report  # type: ignore[import-not-found]
+        from learning_report import Study, write_report  # type: ignore[import-not-found]
 
-        write_report(load_cells(), TASKS, MAIN_METHODS, ABLATION_TASK, ABLATION_METHODS, SEEDS, RESULTS)
+        studies = [
+            Study(
+                "Screening of meta steps (issue #18)",
+                SCREENING_TASKS,
+                SCREENING_REFERENCES + SCREENING_METHODS,
+                SCREENING_REFERENCES,
+                SCREENING_SEEDS,
+                "screening.png",
+            ),
+            Study(
+                "Longer budgets (issue #18)",
+                tuple(LONG_TASKS),
+                LONG_METHODS,
+                ("symmetric",),
+                SEEDS,
+                "long_runs.png",
+                LONG_TASKS,
+            ),
+            Study(
+                "300K steps, one seed (issue #18)",
+                tuple(LONGEST_TASK),
+                LONG_METHODS,
+                ("symmetric",),
+                (0,),
+                "long_300k.png",
+                LONGEST_TASK,
+            ),
+        ]
+        main_tasks = {name: TASKS[name] for name in MAIN_TASKS}
+        write_report(load_cells(), main_tasks, MAIN_METHODS, ABLATION_TASK, ABLATION_METHODS, SEEDS, RESULTS, studies)
     elif args.command == "list":
         command_list(args)
     elif args.command == "datasets":

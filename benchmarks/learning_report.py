@@ -2,7 +2,8 @@
 
 import os
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -38,6 +39,30 @@ COMPARISONS = (
     ("moorl-paper-horizon", "symmetric", "MOORL (paper horizon) - symmetric"),
     ("moorl", "sac", "MOORL - SAC"),
 )
+
+
+@dataclass
+class Study:
+    """
+    A group of cells reported in its own table and figure (issue #18: the screening, the longer budgets).
+
+    :param title: the section's heading
+    :param tasks: its tasks (rows of the table, panels of the figure)
+    :param methods: its methods, references first
+    :param references: the methods every other one is compared with (differences in the table)
+    :param seeds: the seeds it uses; cells of other seeds are left out, so that all methods share their seeds
+    :param figure: file name of its figure
+    :param based_on: for a longer budget, the 30K task each task lengthens: the table then sets the ordering of
+        the first method against the first reference at 30K (that grid) beside the one at this budget
+    """
+
+    title: str
+    tasks: Sequence[str]
+    methods: Sequence[str]
+    references: Sequence[str]
+    seeds: Sequence[int]
+    figure: str
+    based_on: Mapping[str, str] = field(default_factory=dict)
 
 
 # One colour per method in every figure
@@ -77,9 +102,11 @@ def write_report(
     ablation_methods: Sequence[str],
     seeds: Sequence[int],
     output: str,
+    studies: Sequence[Study] = (),
 ) -> None:
     """
-    Write ``results.md`` and ``curves.png``, ``ablation_k.png``, ``q_values.png``, ``investigation.png`` into ``output``.
+    Write ``results.md`` and ``curves.png``, ``ablation_k.png``, ``q_values.png``, ``investigation.png`` into ``output``,
+    and a section and a figure per study.
 
     :param cells: the finished cells (one dict per results file)
     :param tasks: the task table of ``learning.py``
@@ -88,6 +115,7 @@ def write_report(
     :param ablation_methods: the methods of the ablation
     :param seeds: the seeds of a complete cell group
     :param output: folder of the report
+    :param studies: groups of cells with their own section and figure (their methods leave ``investigation.png``)
     """
     by_key: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for cell in cells:
@@ -120,13 +148,7 @@ def write_report(
     ]
 
     def difference(task: str, first: str, second: str, scores: Any) -> str:
-        a, b = scores(task, first), scores(task, second)
-        if not a or not b:
-            return "missing"
-        (mean_a, se_a), (mean_b, se_b) = _mean_se(a), _mean_se(b)
-        if min(len(a), len(b)) < 2:
-            return f"{mean_a - mean_b:+.1f} (too few seeds for an error)"
-        return f"{mean_a - mean_b:+.1f} ± {np.hypot(se_a, se_b):.1f}"
+        return _difference(scores(task, first), scores(task, second))
 
     def score_row(first_cells: str, task_name: str, scores: Any) -> str:
         row = [_format(scores(task_name, m), n_seeds) for m in main_methods]
@@ -176,8 +198,11 @@ def write_report(
             f"| {_format(final(task_name, method), n_seeds)} | {_format(average(task_name, method), n_seeds)} "
             f"| {_format(final_q, n_seeds) if final_q else 'n/a'} |"
         )
+    for study in studies:
+        lines += _study_lines(study, by_key)
     done = sum(len(v) for v in by_key.values())
-    lines += ["", f"Cells done: {done}. Plots: `curves.png`, `ablation_k.png`, `q_values.png`, `investigation.png`."]
+    figures = ["curves.png", "ablation_k.png", "q_values.png", "investigation.png", *(study.figure for study in studies)]
+    lines += ["", f"Cells done: {done}. Plots: {', '.join(f'`{name}`' for name in figures)}."]
     if cells:
         versions = cells[0]["versions"]
         commits = sorted({cell["commit"][:10] for cell in cells})
@@ -186,7 +211,100 @@ def write_report(
     with open(os.path.join(output, "results.md"), "w") as file:
         file.write("\n".join(lines) + "\n")
     print("\n".join(lines))
-    _plot(by_key, tasks, main_methods, ablation_task, ablation_methods, n_seeds, output)
+    _plot(by_key, tasks, main_methods, ablation_task, ablation_methods, n_seeds, output, studies)
+
+
+def _study_cells(
+    study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]], task: str, method: str
+) -> list[dict[str, Any]]:
+    return [cell for cell in by_key.get((task, method), []) if cell["seed"] in study.seeds and cell["normalized_score"]]
+
+
+def _score_at(cell: dict[str, Any], step: int) -> float | None:
+    return cell["normalized_score"][cell["timesteps"].index(step)] if step in cell["timesteps"] else None
+
+
+def _difference(first: Sequence[float], second: Sequence[float]) -> str:
+    if not first or not second:
+        return "missing"
+    (mean_a, se_a), (mean_b, se_b) = _mean_se(first), _mean_se(second)
+    if min(len(first), len(second)) < 2:
+        return f"{mean_a - mean_b:+.1f} (too few seeds for an error)"
+    return f"{mean_a - mean_b:+.1f} ± {np.hypot(se_a, se_b):.1f}"
+
+
+def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
+    n_seeds = len(study.seeds)
+
+    def finals(task: str, method: str) -> list[float]:
+        return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, task, method)]
+
+    def averages(task: str, method: str) -> list[float]:
+        return [float(np.mean(cell["normalized_score"])) for cell in _study_cells(study, by_key, task, method)]
+
+    titles = "".join(f" Δ final vs {LABELS[r]} | Δ average vs {LABELS[r]} |" for r in study.references)
+    lines = [
+        "",
+        f"## {study.title}",
+        "",
+        f"Seeds {list(study.seeds)} for every method (cells of other seeds are left out, so that differences are "
+        "paired by seed); Δ: difference of the means ± their combined standard error.",
+        "",
+        "| task | method | seeds | first evaluation | final score | average score | final Q |" + titles,
+        "| --- | --- | --- | --- | --- | --- | --- |" + " --- | --- |" * len(study.references),
+    ]
+    for task in study.tasks:
+        for method in study.methods:
+            group = _study_cells(study, by_key, task, method)
+            first = [cell["normalized_score"][0] for cell in group]
+            final_q = [cell["q_value"][-1] for cell in group if cell["q_value"]]
+            row = [
+                task,
+                LABELS.get(method, method),
+                f"{len(group)}/{n_seeds}",
+                _format(first, n_seeds),
+                _format(finals(task, method), n_seeds),
+                _format(averages(task, method), n_seeds),
+                _format(final_q, n_seeds) if final_q else "n/a",
+            ]
+            for reference in study.references:
+                if method == reference:
+                    row += ["—", "—"]
+                else:
+                    row += [
+                        _difference(finals(task, method), finals(task, reference)),
+                        _difference(averages(task, method), averages(task, reference)),
+                    ]
+            lines.append("| " + " | ".join(row) + " |")
+    if study.based_on:
+        method = next(m for m in study.methods if m not in study.references)
+        reference = study.references[0]
+        lines += [
+            "",
+            f"{LABELS[method]} - {LABELS[reference]}: the ordering at 30K steps (the 30K grid's cells, and this run's "
+            "evaluation at 30K) and at the longer budget.",
+            "",
+            "| task | final of the 30K grid | this run at 30K | this run's final | this run's average |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for task in study.tasks:
+            base = study.based_on[task]
+
+            def at_30k(name: str, task: str = task) -> list[float]:
+                values = [_score_at(cell, 30_000) for cell in _study_cells(study, by_key, task, name)]
+                return [value for value in values if value is not None]
+
+            def base_finals(name: str, base: str = base) -> list[float]:
+                return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, base, name)]
+
+            row = [
+                _difference(base_finals(method), base_finals(reference)),
+                _difference(at_30k(method), at_30k(reference)),
+                _difference(finals(task, method), finals(task, reference)),
+                _difference(averages(task, method), averages(task, reference)),
+            ]
+            lines.append(f"| {task} | " + " | ".join(row) + " |")
+    return lines
 
 
 def _plot(
@@ -197,6 +315,7 @@ def _plot(
     ablation_methods: Sequence[str],
     n_seeds: int,
     output: str,
+    studies: Sequence[Study] = (),
 ) -> None:
     import matplotlib
 
@@ -252,7 +371,8 @@ def _plot(
     # Investigation variants (issue #6: why MOORL lags where it does), beside the main methods of their task
     def is_variant(task: str, method: str) -> bool:
         in_ablation = task == ablation_task and method in ablation_methods
-        return method not in main_methods and not in_ablation and bool(by_key.get((task, method)))
+        in_study = any(task in study.tasks and method in study.methods for study in studies)
+        return method not in main_methods and not in_ablation and not in_study and bool(by_key.get((task, method)))
 
     variants = {task: [m for m in LABELS if is_variant(task, m)] for task in tasks}
     investigated = [task for task in tasks if variants[task]]
@@ -266,3 +386,35 @@ def _plot(
         fig.tight_layout()
         fig.savefig(os.path.join(output, "investigation.png"), dpi=110)
         plt.close(fig)
+
+    for study in studies:
+        _plot_study(plt, study, by_key, output)
+
+
+def _plot_study(plt: Any, study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]], output: str) -> None:
+    """One row per task: score and Q curves, references solid, variants dashed."""
+    fig, axes = plt.subplots(len(study.tasks), 2, figsize=(11, 3.8 * len(study.tasks)), squeeze=False)
+    for (score_ax, q_ax), task in zip(axes, study.tasks, strict=True):
+        study_by_key = {(task, m): _study_cells(study, by_key, task, m) for m in study.methods}
+        for ax, key, ylabel in (
+            (score_ax, "normalized_score", "normalised score"),
+            (q_ax, "q_value", "mean Q on dataset batch"),
+        ):
+            for method in study.methods:
+                cells = [cell for cell in study_by_key[(task, method)] if cell[key]]
+                style = "-" if method in study.references else "--"
+                if not cells:
+                    ax.plot([], [], style, color=COLORS[method], label=f"{LABELS[method]} (missing)")
+                    continue
+                steps, mean, se, n = _curves(cells, key)
+                ax.plot(steps, mean, style, color=COLORS[method], label=f"{LABELS[method]} ({n}/{len(study.seeds)} seeds)")
+                ax.fill_between(steps, mean - se, mean + se, color=COLORS[method], alpha=0.15)
+            ax.set_title(task)
+            ax.set_xlabel("environment steps")
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+        score_ax.legend(fontsize=6)
+    fig.suptitle(f"{study.title}: mean ± standard error over seeds {list(study.seeds)}")
+    fig.tight_layout()
+    fig.savefig(os.path.join(output, study.figure), dpi=110)
+    plt.close(fig)

@@ -63,3 +63,30 @@ def test_every_method_builds_and_records_its_options():
         for name, value in options.items():
             if not isinstance(value, str):
                 assert getattr(model, name) == value, (method, name)
+
+
+def test_issue_18_grids_and_a_started_cell(tmp_path):
+    """The screening and long grids, and a checkpointed cell listed as started (its command resumes it)."""
+    sys.path.insert(0, os.path.join(REPO, "benchmarks"))
+    import learning  # type: ignore[import-not-found]
+
+    screening = learning.screening_grid()
+    assert {task for task, _, _ in screening} == set(learning.SCREENING_TASKS)
+    assert {seed for _, _, seed in screening} == {0, 1}
+    # the paper horizon is a screening variant, but its cells are the main grid's (3 seeds): not run twice
+    assert not set(screening) & set(learning.default_grid())
+    assert {method for _, method, _ in screening} == set(learning.SCREENING_METHODS) - set(learning.MAIN_METHODS)
+    long_cells = learning.long_grid()
+    assert all(method in ("moorl", "symmetric") for _, method, _ in long_cells)
+    assert all(learning.TASKS[task].timesteps in (100_000, 300_000) for task, _, _ in long_cells)
+    assert not {task for task, _, _ in learning.default_grid()} & {*learning.LONG_TASKS, *learning.LONGEST_TASK}
+
+    results = tmp_path / "results"
+    task, method, seed = long_cells[0]
+    folder = results / "checkpoints" / learning.cell_name(task, method, seed)
+    (folder / "step_10000").mkdir(parents=True)
+    (folder / "step_10000" / "state.json").write_text('{"num_timesteps": 10000}')
+    (folder / "latest").write_text("step_10000")
+    listing = _list("--results", str(results), "list", "--grid", "long")
+    assert listing[0] == f"started {learning.cell_name(task, method, seed)} (checkpoint at 10000 steps)"
+    assert all(line.startswith("missing ") for line in listing[1:]) and len(listing) == len(long_cells)

@@ -53,3 +53,46 @@ def test_report_without_investigation_cells_writes_no_investigation_figure(tmp_p
     write_report(cells, tasks, ["sac", "symmetric", "moorl"], "maze", ["moorl"], [0, 1, 2], str(tmp_path))
     assert (tmp_path / "curves.png").exists()
     assert not (tmp_path / "investigation.png").exists()
+
+
+def test_study_section_pairs_seeds_and_sets_the_longer_budget_beside_the_30k_grid(tmp_path: Any) -> None:
+    """Issue #18's sections: only the study's seeds count, differences against each reference, the ordering at 30K."""
+    from learning_report import Study  # type: ignore[import-not-found]
+
+    tasks = {"cheetah": SimpleNamespace(timesteps=10_000)}
+    cells = [
+        _cell("cheetah", "symmetric", 0, [40.0, 60.0], [1.0, 2.0]),
+        _cell("cheetah", "symmetric", 1, [50.0, 70.0], [1.0, 2.0]),
+        _cell("cheetah", "symmetric", 2, [0.0, 0.0], [1.0, 2.0]),  # not a screening seed: left out
+        _cell("cheetah", "moorl-lookahead", 0, [30.0, 50.0], [3.0, 4.0]),
+        _cell("cheetah", "moorl-lookahead", 1, [40.0, 60.0], [3.0, 6.0]),
+        # a longer run: evaluations at 5K ... 40K, its 30K point the 6th
+        _cell("cheetah-40k", "symmetric", 0, [10.0, 20, 30, 40, 50, 60, 70, 80], [1.0] * 8),
+        _cell("cheetah-40k", "symmetric", 1, [10.0, 20, 30, 40, 50, 62, 70, 90], [1.0] * 8),
+        _cell("cheetah-40k", "moorl", 0, [10.0, 20, 30, 40, 50, 50, 70, 100], [1.0] * 8),
+        _cell("cheetah-40k", "moorl", 1, [10.0, 20, 30, 40, 50, 52, 70, 100], [1.0] * 8),
+        _cell("cheetah", "moorl", 0, [20.0, 30.0], [1.0, 2.0]),
+        _cell("cheetah", "moorl", 1, [20.0, 40.0], [1.0, 2.0]),
+    ]
+    studies = [
+        Study("Screening", ["cheetah"], ["symmetric", "moorl-lookahead"], ["symmetric"], [0, 1], "screening.png"),
+        Study(
+            "Longer", ["cheetah-40k"], ["moorl", "symmetric"], ["symmetric"], [0, 1], "long.png", {"cheetah-40k": "cheetah"}
+        ),
+    ]
+    write_report(cells, tasks, ["symmetric", "moorl"], "cheetah", ["moorl"], [0, 1, 2], str(tmp_path), studies)
+    report = (tmp_path / "results.md").read_text()
+    screening = report[report.index("## Screening") : report.index("## Longer")]
+    # symmetric on seeds 0 and 1 only: final 65 ± 5; the variant's final 55 ± 5, average 45 ± 5 against 55 ± 5
+    assert (
+        "| cheetah | SAC + symmetric sampling | 2/2 | 45.0 ± 5.0 | 65.0 ± 5.0 | 55.0 ± 5.0 | 2.0 ± 0.0 | — | — |" in screening
+    )
+    lookahead = next(line for line in screening.splitlines() if "Lookahead" in line)
+    assert lookahead.endswith("| 5.0 ± 1.0 | -10.0 ± 7.1 | -10.0 ± 7.1 |")
+    longer = report[report.index("## Longer") :]
+    # MOORL - symmetric: 30K grid final 35 - 65; this run at 30K 51 - 61; final 100 - 85; average
+    ordering = next(line for line in longer.splitlines() if line.startswith("| cheetah-40k | -30.0"))
+    assert ordering.split(" | ")[1:4] == ["-30.0 ± 7.1", "-10.0 ± 1.4", "+15.0 ± 5.0"]
+    assert (tmp_path / "screening.png").stat().st_size > 0 and (tmp_path / "long.png").stat().st_size > 0
+    # the study's variants have their own figure: none left for investigation.png
+    assert not (tmp_path / "investigation.png").exists()
