@@ -65,8 +65,11 @@ class Study:
     based_on: Mapping[str, str] = field(default_factory=dict)
 
 
-# One colour per method in every figure
-COLORS = {method: f"C{i}" for i, method in enumerate(LABELS)}
+# One colour per method in every figure: matplotlib's ten, then ten more (C10 would repeat C0)
+_PALETTE = [f"C{i}" for i in range(10)] + [
+    "black", "gold", "teal", "navy", "limegreen", "maroon", "magenta", "sienna", "slategray", "deepskyblue"
+]  # fmt: skip
+COLORS = {method: _PALETTE[i % len(_PALETTE)] for i, method in enumerate(LABELS)}
 
 
 def _mean_se(values: Sequence[float]) -> tuple[float, float]:
@@ -307,6 +310,37 @@ def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]
     return lines
 
 
+def _panel(
+    ax: Any,
+    by_key: dict[tuple[str, str], list[dict[str, Any]]],
+    task: str,
+    methods: Sequence[str],
+    key: str,
+    ylabel: str,
+    n_seeds: int,
+    dashed: Sequence[str] = (),
+    legend: bool = True,
+) -> None:
+    """Mean ± standard error curves of ``key`` of each method on ``task`` (``dashed``: methods drawn dashed)."""
+    if not any(by_key.get((task, method)) for method in methods):
+        ax.text(0.5, 0.5, "no cells done yet", ha="center", va="center", transform=ax.transAxes, color="gray")
+    for method in methods:
+        cells = [c for c in by_key.get((task, method), []) if c[key]]
+        style = "--" if method in dashed else "-"
+        if not cells:
+            ax.plot([], [], style, color=COLORS[method], label=f"{LABELS[method]} (missing)")
+            continue
+        steps, mean, se, n = _curves(cells, key)
+        ax.plot(steps, mean, style, color=COLORS[method], label=f"{LABELS[method]} ({n}/{n_seeds} seeds)")
+        ax.fill_between(steps, mean - se, mean + se, color=COLORS[method], alpha=0.2)
+    ax.set_title(task)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(fontsize=7 if len(methods) <= 5 else 6)
+
+
 def _plot(
     by_key: dict[tuple[str, str], list[dict[str, Any]]],
     tasks: dict[str, Any],
@@ -323,21 +357,7 @@ def _plot(
     import matplotlib.pyplot as plt
 
     def panel(ax: Any, task: str, methods: Sequence[str], key: str, ylabel: str) -> None:
-        if not any(by_key.get((task, method)) for method in methods):
-            ax.text(0.5, 0.5, "no cells done yet", ha="center", va="center", transform=ax.transAxes, color="gray")
-        for method in methods:
-            cells = [c for c in by_key.get((task, method), []) if c[key]]
-            if not cells:
-                ax.plot([], [], color=COLORS[method], label=f"{LABELS[method]} (missing)")
-                continue
-            steps, mean, se, n = _curves(cells, key)
-            ax.plot(steps, mean, color=COLORS[method], label=f"{LABELS[method]} ({n}/{n_seeds} seeds)")
-            ax.fill_between(steps, mean - se, mean + se, color=COLORS[method], alpha=0.2)
-        ax.set_title(task)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        _panel(ax, by_key, task, methods, key, ylabel, n_seeds)
 
     n_tasks = len(tasks)
     columns = 4
@@ -392,28 +412,14 @@ def _plot(
 
 
 def _plot_study(plt: Any, study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]], output: str) -> None:
-    """One row per task: score and Q curves, references solid, variants dashed."""
+    """One row per task: score and Q curves of the study's seeds, references solid, variants dashed."""
     fig, axes = plt.subplots(len(study.tasks), 2, figsize=(11, 3.8 * len(study.tasks)), squeeze=False)
+    variants = [method for method in study.methods if method not in study.references]
     for (score_ax, q_ax), task in zip(axes, study.tasks, strict=True):
-        study_by_key = {(task, m): _study_cells(study, by_key, task, m) for m in study.methods}
-        for ax, key, ylabel in (
-            (score_ax, "normalized_score", "normalised score"),
-            (q_ax, "q_value", "mean Q on dataset batch"),
-        ):
-            for method in study.methods:
-                cells = [cell for cell in study_by_key[(task, method)] if cell[key]]
-                style = "-" if method in study.references else "--"
-                if not cells:
-                    ax.plot([], [], style, color=COLORS[method], label=f"{LABELS[method]} (missing)")
-                    continue
-                steps, mean, se, n = _curves(cells, key)
-                ax.plot(steps, mean, style, color=COLORS[method], label=f"{LABELS[method]} ({n}/{len(study.seeds)} seeds)")
-                ax.fill_between(steps, mean - se, mean + se, color=COLORS[method], alpha=0.15)
-            ax.set_title(task)
-            ax.set_xlabel("environment steps")
-            ax.set_ylabel(ylabel)
-            ax.grid(alpha=0.3)
-        score_ax.legend(fontsize=6)
+        study_by_key = {(task, method): _study_cells(study, by_key, task, method) for method in study.methods}
+        n_seeds = len(study.seeds)
+        _panel(score_ax, study_by_key, task, study.methods, "normalized_score", "normalised score", n_seeds, variants)
+        _panel(q_ax, study_by_key, task, study.methods, "q_value", "mean Q on dataset batch", n_seeds, variants, False)
     fig.suptitle(f"{study.title}: mean ± standard error over seeds {list(study.seeds)}")
     fig.tight_layout()
     fig.savefig(os.path.join(output, study.figure), dpi=110)
