@@ -144,18 +144,18 @@ def write_report(
         "`python benchmarks/learning.py datasets && python benchmarks/learning.py run --jobs 2 && "
         "python benchmarks/learning.py report`.",
         "",
+        "Differences: the first method's mean minus the second's ± their combined standard error; win / loss where it "
+        "is more than two combined standard errors from 0, tie otherwise.",
+        "",
         "## Final score (last evaluation)",
         "",
         "| task | steps | " + " | ".join(LABELS[m] for m in main_methods) + " |" + comparison_titles,
         "| --- | --- | " + " | ".join("---" for _ in main_methods) + " |" + comparison_rule,
     ]
 
-    def difference(task: str, first: str, second: str, scores: Any) -> str:
-        return _difference(scores(task, first), scores(task, second))
-
     def score_row(first_cells: str, task_name: str, scores: Any) -> str:
         row = [_format(scores(task_name, m), n_seeds) for m in main_methods]
-        differences = [difference(task_name, first, second, scores) for first, second, _ in comparisons]
+        differences = [_difference(scores(task_name, first), scores(task_name, second)) for first, second, _ in comparisons]
         return f"| {first_cells} | " + " | ".join(row + differences) + " |"
 
     for task_name, task in tasks.items():
@@ -228,12 +228,18 @@ def _score_at(cell: dict[str, Any], step: int) -> float | None:
 
 
 def _difference(first: Sequence[float], second: Sequence[float]) -> str:
+    """
+    Difference of the means ± their combined standard error, with its verdict: win / loss where it is more than two
+    combined standard errors from 0, tie otherwise (the rule of docs/moorl.md's verdicts).
+    """
     if not first or not second:
         return "missing"
     (mean_a, se_a), (mean_b, se_b) = _mean_se(first), _mean_se(second)
     if min(len(first), len(second)) < 2:
         return f"{mean_a - mean_b:+.1f} (too few seeds for an error)"
-    return f"{mean_a - mean_b:+.1f} ± {np.hypot(se_a, se_b):.1f}"
+    delta, se = mean_a - mean_b, float(np.hypot(se_a, se_b))
+    verdict = "win" if delta > 2 * se else "loss" if delta < -2 * se else "tie"
+    return f"{delta:+.1f} ± {se:.1f} ({verdict})"
 
 
 def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:

@@ -36,8 +36,9 @@ def test_report_marks_missing_cells_and_plots_investigation_variants(tmp_path: A
     report = (tmp_path / "results.md").read_text()
     lines = report.splitlines()
     final_maze = next(line for line in lines if line.startswith("| maze | 10000 |"))
-    # SAC has no cell: marked missing, and so is the MOORL - SAC difference; MOORL - symmetric is 85 - 95
-    assert final_maze.split(" | ")[2:] == ["missing", "95.0 ± 5.0", "85.0 ± 5.0", "-10.0 ± 7.1", "missing |"]
+    # SAC has no cell: marked missing, and so is the MOORL - SAC difference; MOORL - symmetric is 85 - 95, within
+    # two standard errors of 0: a tie
+    assert final_maze.split(" | ")[2:] == ["missing", "95.0 ± 5.0", "85.0 ± 5.0", "-10.0 ± 7.1 (tie)", "missing |"]
     assert "| hopper | 10000 | missing | missing | missing | missing | missing |" in report
     # The per-(task, method) table gives the first evaluation and the final Q, a single seed marked as such
     assert "| maze | MOORL (K = 4) | 2 | 35.0 ± 5.0 | 85.0 ± 5.0 | 60.0 ± 5.0 | 8.5 ± 0.5 |" in report
@@ -88,11 +89,11 @@ def test_study_section_pairs_seeds_and_sets_the_longer_budget_beside_the_30k_gri
         "| cheetah | SAC + symmetric sampling | 2/2 | 45.0 ± 5.0 | 65.0 ± 5.0 | 55.0 ± 5.0 | 2.0 ± 0.0 | — | — |" in screening
     )
     lookahead = next(line for line in screening.splitlines() if "Lookahead" in line)
-    assert lookahead.endswith("| 5.0 ± 1.0 | -10.0 ± 7.1 | -10.0 ± 7.1 |")
+    assert lookahead.endswith("| 5.0 ± 1.0 | -10.0 ± 7.1 (tie) | -10.0 ± 7.1 (tie) |")
     longer = report[report.index("## Longer") :]
-    # MOORL - symmetric: 30K grid final 35 - 65; this run at 30K 51 - 61; final 100 - 85; average
+    # MOORL - symmetric: 30K grid final 35 - 65 (a loss); this run at 30K 51 - 61 (a loss); final 100 - 85 (a win)
     ordering = next(line for line in longer.splitlines() if line.startswith("| cheetah-40k | -30.0"))
-    assert ordering.split(" | ")[1:4] == ["-30.0 ± 7.1", "-10.0 ± 1.4", "+15.0 ± 5.0"]
+    assert ordering.split(" | ")[1:4] == ["-30.0 ± 7.1 (loss)", "-10.0 ± 1.4 (loss)", "+15.0 ± 5.0 (win)"]
     assert (tmp_path / "screening.png").stat().st_size > 0 and (tmp_path / "long.png").stat().st_size > 0
     # the study's variants have their own figure: none left for investigation.png
     assert not (tmp_path / "investigation.png").exists()
