@@ -122,6 +122,9 @@ METHODS: dict[str, dict[str, Any]] = {
     "moorl-symmetric-paper-horizon": dict(sampling_mode="symmetric", meta_horizon=300_000),
     # 6. Control: no meta-update, one buffer per iteration, half the learning rate (is the meta step a lr cut?)
     "alternate-lr-1.5e-4": dict(meta_update=False, learning_rate=1.5e-4),
+    # 7. (added) Reptile's inner Adam, beta1 = 0: with SB3's 0.9, about 3/4 of an inner loop's K = 4 steps is momentum
+    # carried over from earlier iterations (often the other buffer's), not this iteration's batches
+    "moorl-inner-beta1-0": dict(policy_kwargs=dict(optimizer_kwargs=dict(betas=[0.0, 0.999]))),
 }
 MAIN_METHODS = ("sac", "symmetric", "moorl", "moorl-paper-horizon")
 ABLATION_TASK = "hopper-medium"
@@ -140,6 +143,7 @@ SCREENING_METHODS = (
     "moorl-adam-1.2e-3-paper-horizon",
     "moorl-symmetric-paper-horizon",
     "alternate-lr-1.5e-4",
+    "moorl-inner-beta1-0",
 )
 SCREENING_SEEDS = (0, 1)
 # Method names as in the 30K grid, so the report pairs them

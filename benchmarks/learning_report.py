@@ -31,6 +31,7 @@ LABELS = {
     "moorl-adam-1.2e-3-paper-horizon": "MOORL, Adam meta-optimizer, lr 1.2e-3 -> 0 over 300K",
     "moorl-symmetric-paper-horizon": "MOORL on symmetric batches, paper horizon",
     "alternate-lr-1.5e-4": "SAC, one buffer per iteration, lr 1.5e-4",
+    "moorl-inner-beta1-0": "MOORL, inner Adam beta1 = 0 (Reptile's)",
 }
 
 # The differences of the main tables: (method, baseline, column title), shown where both methods are in the grid
@@ -65,9 +66,9 @@ class Study:
     based_on: Mapping[str, str] = field(default_factory=dict)
 
 
-# One colour per method in every figure: matplotlib's ten, then ten more (C10 would repeat C0)
+# One colour per method in every figure: matplotlib's ten, then more (C10 would repeat C0)
 _PALETTE = [f"C{i}" for i in range(10)] + [
-    "black", "gold", "teal", "navy", "limegreen", "maroon", "magenta", "sienna", "slategray", "deepskyblue"
+    "black", "gold", "teal", "navy", "limegreen", "maroon", "magenta", "sienna", "slategray", "deepskyblue", "darkviolet"
 ]  # fmt: skip
 COLORS = {method: _PALETTE[i % len(_PALETTE)] for i, method in enumerate(LABELS)}
 

@@ -59,9 +59,13 @@ def test_every_method_builds_and_records_its_options():
         options = dict(options)
         options.pop("offline", None)
         json.dumps(options)  # what the cell file records
-        model = MOORL("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), **constructor_hyperparams(dict(options)))
+        model_options = constructor_hyperparams(dict(options))
+        model_options["policy_kwargs"] = {"net_arch": [8], **model_options.get("policy_kwargs", {})}
+        model = MOORL("MlpPolicy", "Pendulum-v1", **model_options)
         for name, value in options.items():
-            if not isinstance(value, str):
+            if name == "policy_kwargs":
+                assert all(model.policy_kwargs[key] == item for key, item in value.items()), method
+            elif not isinstance(value, str):
                 assert getattr(model, name) == value, (method, name)
 
 

@@ -8,6 +8,7 @@ import pytest
 import torch as th
 from conftest import dataset_path
 from stable_baselines3 import SAC
+from stable_baselines3.common.logger import configure
 
 from sb3_moorl import MOORL
 
@@ -137,3 +138,21 @@ def test_load_model_saved_before_the_counters_changed(tmp_path):
     loaded = MOORL.load(tmp_path / "old")
     assert loaded._n_updates == n_updates and loaded._n_inner_updates == n_inner_updates == 4 * n_updates
     assert not hasattr(loaded, "_n_meta_updates")
+
+
+def test_train_after_load_uses_the_offline_data(pendulum_dataset, tmp_path):
+    """``train()`` called directly on a loaded model reads its dataset, as ``learn()`` does, and samples from it."""
+    model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="test/pendulum/random-v0", offline_ratio=1.0, **SMALL)
+    model.learn(40)
+    model.save(tmp_path / "moorl")
+    model.save_replay_buffer(tmp_path / "buffer")
+    loaded = MOORL.load(tmp_path / "moorl", env=model.get_env())
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    assert loaded.offline_buffer is None  # load() never reads the dataset
+    loaded.set_logger(configure(str(tmp_path / "log"), ["csv"]))  # train() outside learn() needs a logger (SB3)
+    sources: list[str] = []
+    replay_sample = loaded.replay_buffer.sample  # type: ignore[union-attr]
+    loaded.replay_buffer.sample = lambda *args, **kwargs: sources.append("online") or replay_sample(*args, **kwargs)  # type: ignore[union-attr,method-assign,func-returns-value]
+    loaded.train(gradient_steps=3, batch_size=8)
+    assert loaded.offline_buffer is not None and loaded.offline_buffer.size == 600
+    assert sources == []  # offline_ratio=1: every iteration drew from the dataset, none from the replay buffer

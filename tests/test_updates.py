@@ -193,3 +193,25 @@ def test_ent_coef_learning_rate(pendulum_dataset):
     model = MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, learning_rate=6e-4, learning_starts=0)
     model.learn(5)
     assert model.ent_coef_optimizer is not None and model.ent_coef_optimizer.param_groups[0]["lr"] == 6e-4
+
+
+@pytest.mark.parametrize("beta1", [0.9, 0.0])
+def test_inner_adam_state_crosses_meta_iterations(pendulum_dataset, beta1):
+    """
+    The inner Adam state is never reset with the weights: its step count runs over every inner step of the run. With
+    SB3's beta1 = 0.9 the first moment mixes earlier iterations' gradients in; with Reptile's beta1 = 0
+    (``moorl-inner-beta1-0`` in the benchmark) it is the last inner step's gradient alone.
+    """
+    policy_kwargs = dict(net_arch=[16], optimizer_kwargs=dict(betas=(beta1, 0.999)))
+    model = MOORL(
+        "MlpPolicy", "Pendulum-v1", pendulum_dataset, batch_size=8, learning_starts=0, policy_kwargs=policy_kwargs, seed=0
+    )
+    model.learn(5)
+    for optimizer in (model.inner_actor.optimizer, model.inner_critic.optimizer):
+        assert optimizer.param_groups[0]["betas"] == (beta1, 0.999)
+    critic_optimizer = model.inner_critic.optimizer
+    parameters = [p for group in critic_optimizer.param_groups for p in group["params"]]
+    assert all(int(critic_optimizer.state[p]["step"]) == model._n_inner_updates == 5 * 4 for p in parameters)
+    # the critic's gradient of the last inner step is still on its parameters (the actor's loss leaves it alone)
+    momentum_is_last_gradient = all(th.allclose(critic_optimizer.state[p]["exp_avg"], p.grad) for p in parameters)
+    assert momentum_is_last_gradient == (beta1 == 0.0)

@@ -76,8 +76,13 @@ class MOORL(OffPolicyAlgorithm):
       ``meta_optimizer_class=th.optim.Adam, meta_learning_rate=LinearSchedule(3e-4, 0, 1)``: Adam normalises the
       pseudo-gradient, so its learning rate rather than K sets how far the meta weights move, and at 3e-4 they move
       about K times slower than plain SAC's (measured in issue #2: -1260 vs -121 return on Pendulum at 2K steps).
-    - The inner Adam optimizers keep their moments from one meta-iteration to the next (as Reptile's reference
-      code does); only the weights are reset to the meta weights.
+    - The inner Adam optimizers keep their moments from one meta-iteration to the next; only the weights are reset
+      to the meta weights. Reptile's reference code keeps them too, but with ``beta1=0``, so that no first moment
+      crosses a reset; SB3's default ``betas=(0.9, 0.999)`` carries momentum from earlier iterations (often the
+      other buffer's) into each inner loop. Reptile's setting is
+      ``policy_kwargs=dict(optimizer_kwargs=dict(betas=(0.0, 0.999)))`` (issue #18 screens it).
+    - Each inner step draws its own mini-batch (K fresh batches per meta-iteration, as Reptile's inner loop does),
+      so one meta-iteration consumes K x ``batch_size`` samples, like K SAC steps.
     - The target critic is an EMA of the inner critic, updated after every inner step as in SAC
       (``target_update_source="inner"``), or of the meta critic after each meta-update (``"meta"``).
     - The entropy temperature is not meta-learned: Algorithm 1 meta-updates only actor and critic; the inner steps
@@ -669,12 +674,15 @@ class MOORL(OffPolicyAlgorithm):
 
         The meta step size is ``meta_learning_rate`` at the meta progress ``1 - num_timesteps / horizon``, also when
         ``train()`` is called outside ``learn()`` (the step of the model's current ``num_timesteps``; 1 before any
-        ``learn()``). Where that step is 0, the meta weights do not move, and a warning says so.
+        ``learn()``). Where that step is 0, the meta weights do not move, and a warning says so. A model that has
+        an offline dataset but has not read it yet (after ``load()``) reads it first, as ``learn()`` would.
 
         :param gradient_steps: number of meta-iterations
         :param batch_size: batch size of each inner SAC step
         """
         assert self.meta_optimizer is not None
+        # Outside learn() (a loaded model's train()), the dataset is read here: never a silent online-only step
+        self._setup_offline_buffer()
         self.policy.set_training_mode(True)
         inner_optimizers = [self.inner_actor.optimizer, self.inner_critic.optimizer]
         if self.ent_coef_optimizer is not None and self.ent_coef_learning_rate is None:
@@ -695,7 +703,7 @@ class MOORL(OffPolicyAlgorithm):
             offline = self.offline_buffer is not None and np.random.random() < self.offline_ratio
             n_offline_iterations += int(offline and self.sampling_mode == "pick_buffer")
             batches = self._sample_batches(self.inner_steps, batch_size, offline)
-            # Inner loop: start from the meta weights (the inner Adam moments carry over)
+            # Inner loop: start from the meta weights (the inner Adam moments carry over; see the class docstring)
             copy_parameters(self._inner_params, self._meta_params)
             if self._meta_buffers:
                 copy_parameters(self._inner_buffers, self._meta_buffers)  # BatchNorm statistics (issue #15)
