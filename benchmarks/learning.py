@@ -202,19 +202,6 @@ def checkpoint_folder(task: str, method: str, seed: int) -> str:
     return os.path.join(RESULTS, "checkpoints", cell_name(task, method, seed))
 
 
-def read_checkpoint(folder: str) -> dict[str, Any] | None:
-    """The latest complete checkpoint of a cell (``latest`` names it; written last, atomically), or None."""
-    pointer = os.path.join(folder, "latest")
-    if not os.path.exists(pointer):
-        return None
-    with open(pointer) as file:
-        path = os.path.join(folder, file.read().strip())
-    with open(os.path.join(path, "state.json")) as file:
-        state = json.load(file)
-    state["path"] = path
-    return state
-
-
 def run_cell(
     task_name: str,
     method: str,
@@ -249,6 +236,7 @@ def run_cell(
     import sb3_moorl
     from sb3_moorl import MOORL
     from sb3_moorl.callbacks import NormalizedScoreEvalCallback, get_reference_scores
+    from sb3_moorl.checkpoints import read_checkpoint, write_checkpoint
     from sb3_moorl.offline import OfflineBuffer
 
     gym.register_envs(gymnasium_robotics)
@@ -337,25 +325,18 @@ def run_cell(
                 return
             if resumed_at and steps == resumed_at[-1]:
                 return  # the checkpoint this segment started from
-            path = os.path.join(folder, f"step_{steps}")
-            os.makedirs(path, exist_ok=True)
-            model.save(os.path.join(path, "model.zip"))
-            model.save_replay_buffer(os.path.join(path, "replay_buffer.pkl"))
+
+            def save(path: str) -> None:
+                model.save(os.path.join(path, "model.zip"))
+                model.save_replay_buffer(os.path.join(path, "replay_buffer.pkl"))
+
             state = {
-                "num_timesteps": steps,
                 "history": evaluation.history,
                 "q_value": q_values,
                 "wall_time_s": elapsed + time.perf_counter() - segment_start,
                 "resumed_at": resumed_at,
             }
-            with open(os.path.join(path, "state.json"), "w") as file:
-                json.dump(state, file)
-            with open(os.path.join(folder, "latest.tmp"), "w") as file:
-                file.write(os.path.basename(path))
-            os.replace(os.path.join(folder, "latest.tmp"), os.path.join(folder, "latest"))  # the checkpoint is complete
-            for name in os.listdir(folder):
-                if name.startswith("step_") and name != os.path.basename(path):
-                    shutil.rmtree(os.path.join(folder, name), ignore_errors=True)
+            write_checkpoint(folder, steps, save, state)
 
     callbacks = [evaluation, QProbe(), Checkpoint(), *([callback] if callback is not None else [])]
     model.learn(
@@ -458,6 +439,8 @@ def cell_command(task: str, method: str, seed: int, store: str) -> str:
 
 
 def command_list(args: argparse.Namespace) -> None:
+    from sb3_moorl.checkpoints import read_checkpoint
+
     for cell in GRIDS[args.grid]():
         done = os.path.exists(cell_path(*cell))
         if args.commands:

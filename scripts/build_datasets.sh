@@ -13,6 +13,8 @@
 #   STEPS        transitions per locomotion dataset (default 100000; D4RL used 1M)
 #   REPLAY_STEPS most training steps of a medium-replay dataset (default 1000000; training stops at the medium
 #                level, D4RL's hopper / halfcheetah / walker2d medium-replay hold 402K / 202K / 302K transitions)
+#   REPLAY_CHECKPOINTS  folder of the medium-replay training runs' checkpoints (default medium-replay-checkpoints):
+#                each run saves itself about every 50K steps and resumes there when the script runs again
 #   MAZE_STEPS   transitions per PointMaze dataset (default 100000)
 #   SMALL_STEPS  transitions of the Pendulum / MountainCar datasets (default 20000)
 #   SEED         collection seed (default 0)
@@ -32,6 +34,7 @@ AGENTS_DIR="${AGENTS_DIR:-../shared/agents}"
 TEACHER="${TEACHER:-tqc}"
 STEPS="${STEPS:-100000}"
 REPLAY_STEPS="${REPLAY_STEPS:-1000000}"
+REPLAY_CHECKPOINTS="${REPLAY_CHECKPOINTS:-medium-replay-checkpoints}"
 MAZE_STEPS="${MAZE_STEPS:-100000}"
 SMALL_STEPS="${SMALL_STEPS:-20000}"
 SEED="${SEED:-0}"
@@ -111,8 +114,10 @@ for env in Hopper HalfCheetah Walker2d; do
     fi
     if level_wanted medium-replay; then
         # As D4RL: the replay buffer of an agent (MOORL with meta_update=False: online SAC) trained until it reaches
-        # the medium level (1/3) of the teacher's reference scores
-        collect "local/$name/medium-replay-v0" "${common[@]}" --steps "$REPLAY_STEPS" --quality medium-replay
+        # the medium level (1/3) of the teacher's reference scores. Hours on a CPU: checkpointed, so an interrupted
+        # build goes on where it stopped
+        collect "local/$name/medium-replay-v0" "${common[@]}" --steps "$REPLAY_STEPS" --quality medium-replay \
+            --checkpoint-dir "$REPLAY_CHECKPOINTS/$name"
     fi
 done
 

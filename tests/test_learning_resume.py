@@ -12,6 +12,8 @@ from conftest import rollout_episodes
 from minari.data_collector import EpisodeBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_moorl.checkpoints import read_checkpoint
+
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
 import learning  # type: ignore[import-not-found]
 
@@ -62,7 +64,7 @@ def test_cell_resumes_where_it_stopped(tiny_task):
     with pytest.raises(Interrupted):
         learning.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=crash)
     assert not os.path.exists(learning.cell_path(TASK, "moorl", 0))
-    checkpoint = learning.read_checkpoint(folder)
+    checkpoint = read_checkpoint(folder)
     assert checkpoint is not None and checkpoint["num_timesteps"] == 200
     assert checkpoint["history"]["timesteps"] == [50, 100, 150, 200]
     assert sorted(os.listdir(folder)) == ["latest", "step_200"]  # older checkpoints are removed

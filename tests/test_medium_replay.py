@@ -4,10 +4,17 @@ target score. A tiny agent on ``conftest.ActionRewardEnv("distance")`` (reward -
 reaches 90% of the teacher's score in a few hundred steps.
 """
 
+import json
+import pickle
+
 import gymnasium as gym
+import minari
 import numpy as np
 import pytest
 from conftest import push_right
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_moorl.checkpoints import read_checkpoint
 
 from sb3_moorl.datasets import (
     COLLECTION_METADATA_KEY,
@@ -143,3 +150,68 @@ def test_target_not_reached_writes_nothing(capsys):
     with pytest.raises(SystemExit) as error:
         main(["collect", "--env", ENV_ID, "--quality", "medium-replay", "--id", "test/distance/mr-v0", "--quiet"])
     assert error.value.code == 2 and "--ref-max-score" in capsys.readouterr().err
+
+
+class Interrupted(Exception):
+    pass
+
+
+class InterruptAt(BaseCallback):
+    def __init__(self, step: int):
+        super().__init__()
+        self.step = step
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps == self.step:
+            raise Interrupted
+        return True
+
+
+def test_interrupted_run_resumes_from_its_checkpoint(tmp_path):
+    """A run stopped at any moment goes on from its last checkpoint: no transition or evaluation lost or repeated."""
+    folder = str(tmp_path / "checkpoints")
+    settings = dict(
+        ref_min_score=REF_MIN, ref_max_score=REF_MAX, target_fraction=0.9, max_steps=3000, seed=1, eval_freq=50,
+        eval_episodes=2, train_kwargs=TRAIN_KWARGS, checkpoint_dir=folder, checkpoint_freq=50,
+    )  # fmt: skip
+    with pytest.raises(Interrupted):
+        train_to_score(_env(), _env(), **settings, callback=InterruptAt(135))
+    checkpoint = read_checkpoint(folder)
+    # checkpoints fall on the first episode end from every 50 steps on (10-step episodes: at 50, then 100)
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 100
+    assert [evaluation["timesteps"] for evaluation in checkpoint["evaluations"]] == [50.0, 100.0]
+    with open(f"{checkpoint['path']}/episodes.pkl", "rb") as file:
+        saved = pickle.load(file)
+    assert sum(len(episode["rewards"]) for episode in saved) == 100
+
+    # another seed is another run: refused, the checkpoint kept
+    with pytest.raises(ValueError, match=r"other settings \(seed differ\).*remove the folder"):
+        train_to_score(_env(), _env(), **{**settings, "seed": 2})
+
+    run = train_to_score(_env(), _env(), **settings)
+    assert run.reached and run.resumed_at == [100] and run.wall_time_s > run.earlier_parts_s > 0
+    timesteps = [evaluation["timesteps"] for evaluation in run.evaluations]
+    assert timesteps == [50.0 * (i + 1) for i in range(len(timesteps))]  # each evaluation once, none lost
+    assert timesteps[-1] == run.model.num_timesteps > 135
+    # the whole training in order: the checkpoint's episodes, then whole episodes from the resumption on
+    assert sum(len(episode["rewards"]) for episode in run.episodes) == run.model.num_timesteps
+    for before, after in zip(saved, run.episodes[: len(saved)], strict=True):
+        np.testing.assert_array_equal(before["observations"], after["observations"])
+        np.testing.assert_array_equal(before["actions"], after["actions"])
+    assert all(len(episode["rewards"]) == LENGTH for episode in run.episodes[:-1])
+    # training went on from the checkpoint's replay buffer: the resumed agent's buffer holds the first 100 steps too
+    observations = np.concatenate([episode["observations"][:-1] for episode in saved])
+    np.testing.assert_array_equal(run.model.replay_buffer.observations[:100, 0], observations)
+
+
+def test_collect_with_checkpoints_records_the_time_and_removes_them(tmp_path):
+    folder = tmp_path / "checkpoints"
+    arguments = ["collect", "--env", ENV_ID, "--policy", "random", "--ref-max-score", str(REF_MAX), "--quality"]
+    arguments += ["medium-replay", "--id", "test/distance/mr-ckpt-v0", "--steps", "3000", "--target-fraction", "0.9"]
+    arguments += ["--env-kwargs", json.dumps({"length": LENGTH}), "--train-kwargs", json.dumps(TRAIN_KWARGS)]
+    arguments += ["--eval-freq", "50", "--eval-episodes", "2", "--ref-random-episodes", "20", "--quiet"]
+    main([*arguments, "--checkpoint-dir", str(folder), "--checkpoint-freq", "50"])
+    assert not folder.exists()  # the run is in the dataset now
+    info = minari.load_dataset("test/distance/mr-ckpt-v0").storage.metadata[COLLECTION_METADATA_KEY]
+    assert info["training"]["resumed_at"] == [] and info["training"]["earlier_parts_s"] == 0.0
+    assert 0 < info["training"]["wall_time_s"] <= info["collection_time_s"]

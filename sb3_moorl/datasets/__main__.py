@@ -116,6 +116,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     replay.add_argument("--eval-freq", type=int, default=5000, help="evaluate the agent every N steps (default: 5000)")
     replay.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: 5)")
+    replay.add_argument(
+        "--checkpoint-dir",
+        default=None,
+        help="save the training run here at the first episode end after every --checkpoint-freq steps, and resume "
+        "from it when the same command runs again (removed once the dataset is written; default: no checkpoints)",
+    )
+    replay.add_argument("--checkpoint-freq", type=int, default=50_000, help="steps between checkpoints (default: 50000)")
     ref = collect.add_argument_group("reference scores")
     ref.add_argument("--ref-min-score", type=float, default=None, help="random return (default: measured)")
     ref.add_argument("--ref-max-score", type=float, default=None, help="expert return (default: the teacher's, measured)")
@@ -179,6 +186,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 train_kwargs=args.train_kwargs,
                 eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes,
+                checkpoint_dir=args.checkpoint_dir,
+                checkpoint_freq=args.checkpoint_freq,
                 ref_min_score=args.ref_min_score,
                 ref_max_score=args.ref_max_score,
                 ref_episodes=args.ref_episodes,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -94,6 +95,8 @@ def collect_dataset(
     train_kwargs: dict[str, Any] | None = None,
     eval_freq: int = 5000,
     eval_episodes: int = 5,
+    checkpoint_dir: str | None = None,
+    checkpoint_freq: int = 50_000,
     ref_min_score: float | None = None,
     ref_max_score: float | None = None,
     ref_episodes: int = 10,
@@ -148,6 +151,9 @@ def collect_dataset(
         ``sb3_moorl.datasets.replay.DEFAULT_TRAIN_KWARGS``
     :param eval_freq: ``medium-replay``: evaluate the agent every this many steps
     :param eval_episodes: ``medium-replay``: episodes per evaluation
+    :param checkpoint_dir: ``medium-replay``: folder of the training run's checkpoints, which a new call with the
+        same settings resumes from; removed once the dataset is written (None: no checkpoints)
+    :param checkpoint_freq: ``medium-replay``: environment steps between checkpoints
     :param ref_min_score: Reference random return (default: measured over ``ref_random_episodes``)
     :param ref_max_score: Reference expert return (default: the teacher's mean return over ``ref_episodes``)
     :param ref_episodes: Episodes to measure the expert's reference return
@@ -204,7 +210,7 @@ def collect_dataset(
             raise ValueError("medium-replay needs reference scores: a teacher --policy, or --ref-max-score")
         episodes = _replay_episodes(
             env, info, env_kwargs, ref_min_score, ref_max_score, target_fraction, n_steps, seed, calibration_seed,
-            eval_freq, eval_episodes, train_kwargs, progress, verbose, log,
+            eval_freq, eval_episodes, train_kwargs, checkpoint_dir, checkpoint_freq, progress, verbose, log,
         )  # fmt: skip
     else:
         medium = None
@@ -226,7 +232,9 @@ def collect_dataset(
             info["parts"].append({"name": name, "first_episode": len(episodes), "n_episodes": len(part), "n_steps": steps})
             episodes.extend(part)
     info["cut_episodes"] = [i for i, episode in enumerate(episodes) if episode["cut"]]
-    info["collection_time_s"] = round(time.time() - start, 1)
+    # a resumed medium-replay run: its earlier parts, in other processes, count too
+    earlier_parts_s = info.get("training", {}).get("earlier_parts_s", 0.0)
+    info["collection_time_s"] = round(time.time() - start + earlier_parts_s, 1)
 
     text = _description(env_id, quality, info, ref_min_score, ref_max_score)
     if description:
@@ -247,9 +255,11 @@ def collect_dataset(
         overwrite=overwrite,
     )
     env.close()
+    if quality == "medium-replay" and checkpoint_dir:
+        shutil.rmtree(checkpoint_dir, ignore_errors=True)  # the run is in the dataset now
     if verbose >= 1:
         print(summarize_dataset(dataset))
-        print(f"time:             {time.time() - start:.1f} s")
+        print(f"time:             {info['collection_time_s']:.1f} s")
     return dataset
 
 
@@ -399,6 +409,8 @@ def _replay_episodes(
     eval_freq: int,
     eval_episodes: int,
     train_kwargs: dict[str, Any] | None,
+    checkpoint_dir: str | None,
+    checkpoint_freq: int,
     progress: bool,
     verbose: int,
     log: Log,
@@ -413,7 +425,7 @@ def _replay_episodes(
     run = train_to_score(
         env, eval_env, ref_min_score=ref_min_score, ref_max_score=ref_max_score, target_fraction=target_fraction,
         max_steps=max_steps, seed=seed, eval_freq=eval_freq, eval_episodes=eval_episodes, train_kwargs=train_kwargs,
-        progress=progress, verbose=verbose,
+        checkpoint_dir=checkpoint_dir, checkpoint_freq=checkpoint_freq, progress=progress, verbose=verbose,
     )  # fmt: skip
     eval_env.close()
     if not run.reached:
@@ -437,6 +449,9 @@ def _replay_episodes(
         "eval_episodes": eval_episodes,
         "eval_seed": eval_seed,
         "evaluations": run.evaluations,
+        "wall_time_s": run.wall_time_s,
+        "resumed_at": run.resumed_at,
+        "earlier_parts_s": run.earlier_parts_s,
     }
     info["target"] = _target(
         target_fraction, target, last["mean_return"], last["normalized_score"], f"training (evaluation at step {n_steps})"

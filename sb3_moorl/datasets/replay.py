@@ -5,18 +5,27 @@ The agent is the project's own class in its SAC setting: ``MOORL(..., offline_da
 the benchmarks' ``sac`` method. Every ``eval_freq`` steps its deterministic policy is evaluated; training stops at
 the first evaluation whose normalised score reaches the target (D4RL medium: 1/3 of the expert's). A wrapper
 around the training environment records every transition the agent made, in order, random warm-up steps included.
+
+Such a run takes hours on a CPU (D4RL's agents took 202K to 402K steps), so with a checkpoint folder it saves itself
+at the first episode boundary after every ``checkpoint_freq`` steps (the model, its replay buffer, the recorded
+episodes and the evaluations) and resumes from there when started again with the same settings.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import pickle
+import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_moorl.checkpoints import read_checkpoint, write_checkpoint
 from sb3_moorl.datasets.rollouts import EpisodeBuilder, evaluate_teacher
 from sb3_moorl.datasets.scoring import normalized_score
 from sb3_moorl.datasets.teachers import CallableTeacher
@@ -62,6 +71,19 @@ class TransitionRecorder(gym.Wrapper):
             self.finished.append(self._episode.finish())
             self._episode = None
         return observation, reward, terminated, truncated, info
+
+    @property
+    def episode_length(self) -> int:
+        """:return: The transitions of the episode in progress (0 between an episode's end and the next step)"""
+        return len(self._episode or ())
+
+    def restore(self, finished: list[dict[str, Any]]) -> None:
+        """
+        Go on with a recording from a checkpoint: its finished episodes come first.
+
+        :param finished: The episodes recorded before the checkpoint (which falls between two episodes)
+        """
+        self.finished = [*finished, *self.finished]
 
     @property
     def n_steps(self) -> int:
@@ -160,6 +182,9 @@ class ReplayRun:
     :param target_score: The normalised score (x100) it trained to
     :param reached: Whether an evaluation reached it (training stopped there)
     :param train_kwargs: The arguments of ``MOORL`` (on top of its defaults), as stored in the metadata
+    :param wall_time_s: Seconds of training, every part of a resumed run included
+    :param resumed_at: The steps at which the run resumed from a checkpoint
+    :param earlier_parts_s: Seconds of training before the last resumption (in other processes)
     """
 
     model: MOORL
@@ -168,10 +193,67 @@ class ReplayRun:
     target_score: float
     reached: bool
     train_kwargs: dict[str, Any] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    resumed_at: list[int] = field(default_factory=list)
+    earlier_parts_s: float = 0.0
 
     def best(self) -> dict[str, float]:
         """:return: The best evaluation"""
         return max(self.evaluations, key=lambda evaluation: evaluation["normalized_score"])
+
+
+class SaveAtEpisodeEnd(BaseCallback):
+    """
+    Checkpoint a medium-replay run at the first episode boundary after every ``checkpoint_freq`` steps, so that
+    nothing of an episode is lost or cut when it resumes. It saves at the start of a rollout, when the previous
+    step's transition is in the replay buffer and trained on.
+
+    :param folder: The checkpoint folder
+    :param checkpoint_freq: Environment steps between checkpoints
+    :param recorder: The training environment's recorder
+    :param stop: The evaluation callback (its evaluations are saved)
+    :param state: What else the checkpoint records (settings, time, resumptions); ``wall_time_s`` is updated
+    """
+
+    def __init__(
+        self, folder: str, checkpoint_freq: int, recorder: TransitionRecorder, stop: StopAtScore, state: dict[str, Any]
+    ):
+        super().__init__()
+        self.folder = folder
+        self.checkpoint_freq = checkpoint_freq
+        self.recorder = recorder
+        self.stop = stop
+        self.state = state
+        self.next_at = 0
+        self.segment_start = time.perf_counter()
+
+    def _on_training_start(self) -> None:
+        self.next_at = (self.num_timesteps // self.checkpoint_freq + 1) * self.checkpoint_freq
+        self.segment_start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps < self.next_at or self.recorder.episode_length > 0:
+            return
+        model = self.model
+        assert isinstance(model, OffPolicyAlgorithm)
+
+        def save(path: str) -> None:
+            model.save(os.path.join(path, "model.zip"))
+            model.save_replay_buffer(os.path.join(path, "replay_buffer.pkl"))
+            with open(os.path.join(path, "episodes.pkl"), "wb") as file:
+                pickle.dump(self.recorder.finished, file)
+
+        wall_time_s = self.state["wall_time_s"] + time.perf_counter() - self.segment_start
+        write_checkpoint(
+            self.folder,
+            self.num_timesteps,
+            save,
+            {**self.state, "wall_time_s": wall_time_s, "evaluations": self.stop.evaluations},
+        )
+        self.next_at = (self.num_timesteps // self.checkpoint_freq + 1) * self.checkpoint_freq
 
 
 def train_to_score(
@@ -186,6 +268,9 @@ def train_to_score(
     eval_freq: int = 5000,
     eval_episodes: int = 5,
     train_kwargs: dict[str, Any] | None = None,
+    checkpoint_dir: str | None = None,
+    checkpoint_freq: int = 50_000,
+    callback: BaseCallback | None = None,
     progress: bool = False,
     verbose: int = 0,
 ) -> ReplayRun:
@@ -205,6 +290,11 @@ def train_to_score(
     :param train_kwargs: Arguments of ``MOORL``, on top of ``DEFAULT_TRAIN_KWARGS`` (``policy`` picks the policy,
         default ``MlpPolicy``, ``MultiInputPolicy`` for Dict observations). ``offline_dataset`` and
         ``meta_update`` are fixed
+    :param checkpoint_dir: Folder of the run's checkpoints: saved at the first episode end after every
+        ``checkpoint_freq`` steps, and resumed from when it holds one of a run with the same settings (a larger
+        ``max_steps`` may continue a run that missed its target). None: no checkpoints
+    :param checkpoint_freq: Environment steps between checkpoints
+    :param callback: An extra SB3 callback (tests interrupt a run with one)
     :param progress: Show SB3's progress bar
     :param verbose: 1: print each evaluation
     :return: The run: model, episodes, evaluations, whether the target was reached
@@ -222,12 +312,60 @@ def train_to_score(
     default_policy = "MultiInputPolicy" if isinstance(env.observation_space, gym.spaces.Dict) else "MlpPolicy"
     policy = kwargs.pop("policy", default_policy)
     recorder = TransitionRecorder(env)
-    model = MOORL(policy, recorder, offline_dataset=None, meta_update=False, seed=seed, **kwargs)
-    callback = StopAtScore(
+    stop = StopAtScore(
         eval_env, ref_min_score, ref_max_score, 100.0 * target_fraction, eval_freq, eval_episodes, seed=seed, verbose=verbose
     )
-    model.learn(max_steps, callback=callback, progress_bar=progress)
-    if not callback.reached and (not callback.evaluations or callback.evaluations[-1]["timesteps"] < model.num_timesteps):
-        callback.evaluate()  # the policy at the end of the budget
     stored = json.loads(json.dumps({"policy": policy, **kwargs}, default=str))
-    return ReplayRun(model, recorder.episodes(), callback.evaluations, callback.target_score, callback.reached, stored)
+    env_id = env.spec.id if env.spec is not None else None
+    settings = {
+        "env_id": env_id, "seed": seed, "target_score": stop.target_score, "ref_min_score": ref_min_score,
+        "ref_max_score": ref_max_score, "eval_freq": eval_freq, "eval_episodes": eval_episodes, "train_kwargs": stored,
+    }  # fmt: skip
+    settings = json.loads(json.dumps(settings))
+    checkpoint = read_checkpoint(checkpoint_dir) if checkpoint_dir else None
+    earlier_parts_s, resumed_at = 0.0, []
+    if checkpoint is None:
+        model = MOORL(policy, recorder, offline_dataset=None, meta_update=False, seed=seed, **kwargs)
+    else:
+        if checkpoint["settings"] != settings:
+            changed = sorted(key for key in settings if checkpoint["settings"].get(key) != settings[key])
+            raise ValueError(
+                f"The checkpoint in {checkpoint_dir} is of a medium-replay run with other settings ({', '.join(changed)} "
+                "differ): resume it with its own settings, or remove the folder (or give another checkpoint folder) "
+                "to start a new run."
+            )
+        model = MOORL.load(os.path.join(checkpoint["path"], "model.zip"), env=recorder)
+        model.load_replay_buffer(os.path.join(checkpoint["path"], "replay_buffer.pkl"))
+        with open(os.path.join(checkpoint["path"], "episodes.pkl"), "rb") as file:
+            recorder.restore(pickle.load(file))
+        stop.evaluations = checkpoint["evaluations"]
+        earlier_parts_s, resumed_at = checkpoint["wall_time_s"], [*checkpoint["resumed_at"], model.num_timesteps]
+        if verbose >= 1:
+            print(f"  resumed from {checkpoint['path']} at step {model.num_timesteps}")
+    callbacks: list[BaseCallback] = [stop]
+    if checkpoint_dir:
+        state = {"settings": settings, "wall_time_s": earlier_parts_s, "resumed_at": resumed_at}
+        callbacks.append(SaveAtEpisodeEnd(checkpoint_dir, checkpoint_freq, recorder, stop, state))
+    callbacks += [callback] if callback is not None else []
+    segment_start = time.perf_counter()
+    if model.num_timesteps < max_steps:
+        model.learn(
+            max_steps - model.num_timesteps,
+            callback=CallbackList(callbacks),
+            progress_bar=progress,
+            reset_num_timesteps=checkpoint is None,
+        )
+    wall_time_s = earlier_parts_s + time.perf_counter() - segment_start
+    if not stop.reached and (not stop.evaluations or stop.evaluations[-1]["timesteps"] < model.num_timesteps):
+        stop.evaluate()  # the policy at the end of the budget
+    return ReplayRun(
+        model,
+        recorder.episodes(),
+        stop.evaluations,
+        stop.target_score,
+        stop.reached,
+        stored,
+        round(wall_time_s, 1),
+        resumed_at,
+        round(earlier_parts_s, 1),
+    )
