@@ -321,7 +321,6 @@ def train_to_score(
         "env_id": env_id, "seed": seed, "target_score": stop.target_score, "ref_min_score": ref_min_score,
         "ref_max_score": ref_max_score, "eval_freq": eval_freq, "eval_episodes": eval_episodes, "train_kwargs": stored,
     }  # fmt: skip
-    settings = json.loads(json.dumps(settings))
     checkpoint = read_checkpoint(checkpoint_dir) if checkpoint_dir else None
     earlier_parts_s, resumed_at = 0.0, []
     if checkpoint is None:
