@@ -125,6 +125,13 @@ METHODS: dict[str, dict[str, Any]] = {
     # 7. (added) Reptile's inner Adam, beta1 = 0: with SB3's 0.9, about 3/4 of an inner loop's K = 4 steps is momentum
     # carried over from earlier iterations (often the other buffer's), not this iteration's batches
     "moorl-inner-beta1-0": dict(policy_kwargs=dict(optimizer_kwargs=dict(betas=[0.0, 0.999]))),
+    # 8. (added) Control for the end of the default anneal: on hopper-medium and hopper-random MOORL's final-score win
+    # over symmetric sampling was made in the last 5K steps, where its meta step falls to 0 (issue #14). Symmetric
+    # sampling with the actor's and critic's learning rate annealed to 0 over the run (the temperature's constant):
+    # if it gains the same, the win is a step-size anneal, which SAC gets without a meta-update
+    "symmetric-lr-anneal": dict(
+        meta_update=False, sampling_mode="symmetric", learning_rate="lin_3e-4", ent_coef_learning_rate=3e-4
+    ),
 }
 MAIN_METHODS = ("sac", "symmetric", "moorl", "moorl-paper-horizon")
 ABLATION_TASK = "hopper-medium"
@@ -144,6 +151,7 @@ SCREENING_METHODS = (
     "moorl-symmetric-paper-horizon",
     "alternate-lr-1.5e-4",
     "moorl-inner-beta1-0",
+    "symmetric-lr-anneal",
 )
 SCREENING_SEEDS = (0, 1)
 # Method names as in the 30K grid, so the report pairs them

@@ -32,6 +32,7 @@ LABELS = {
     "moorl-symmetric-paper-horizon": "MOORL on symmetric batches, paper horizon",
     "alternate-lr-1.5e-4": "SAC, one buffer per iteration, lr 1.5e-4",
     "moorl-inner-beta1-0": "MOORL, inner Adam beta1 = 0 (Reptile's)",
+    "symmetric-lr-anneal": "SAC + symmetric sampling, lr 3e-4 -> 0",
 }
 
 # The differences of the main tables: (method, baseline, column title), shown where both methods are in the grid
@@ -68,7 +69,8 @@ class Study:
 
 # One colour per method in every figure: matplotlib's ten, then more (C10 would repeat C0)
 _PALETTE = [f"C{i}" for i in range(10)] + [
-    "black", "gold", "teal", "navy", "limegreen", "maroon", "magenta", "sienna", "slategray", "deepskyblue", "darkviolet"
+    "black", "gold", "teal", "navy", "limegreen", "maroon", "magenta", "sienna", "slategray", "deepskyblue", "darkviolet",
+    "crimson",
 ]  # fmt: skip
 COLORS = {method: _PALETTE[i % len(_PALETTE)] for i, method in enumerate(LABELS)}
 

@@ -152,8 +152,12 @@ def test_constructor_hyperparams():
     assert isinstance(hyperparams["meta_learning_rate"], LinearSchedule)
     assert hyperparams["meta_learning_rate"](1.0) == 0.5 and hyperparams["meta_learning_rate"](0.0) == 0.0
     assert hyperparams["meta_optimizer_class"] is th.optim.Adam
-    with pytest.raises(ValueError, match="lin_"):
+    with pytest.raises(ValueError, match="meta_learning_rate must be a number or 'lin_<start>'"):
         constructor_hyperparams({"meta_learning_rate": "cosine_1.0"})
+    # the inner learning rates too, for callers outside RL Zoo (which converts learning_rate itself)
+    hyperparams = constructor_hyperparams({"learning_rate": "lin_3e-4", "ent_coef_learning_rate": "lin_1e-4"})
+    assert hyperparams["learning_rate"](0.5) == pytest.approx(1.5e-4)
+    assert hyperparams["ent_coef_learning_rate"](1.0) == pytest.approx(1e-4)
 
 
 def _default_env() -> str:

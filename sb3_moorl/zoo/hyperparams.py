@@ -88,18 +88,20 @@ def select_entry(config: dict[str, dict[str, Any]], dataset_id: str | None, env_
 def constructor_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
     """
     Turn the MOORL values a YAML file writes as strings into objects (RL Zoo converts its own keys, such as
-    ``learning_rate: lin_3e-4``): ``meta_learning_rate: lin_<start>`` is Reptile's linear anneal from ``start``
-    to 0 (``LinearSchedule(start, 0, 1)``) and ``meta_optimizer_class: torch.optim.Adam`` the class.
+    ``learning_rate: lin_3e-4``, before this runs): ``lin_<start>`` for ``meta_learning_rate`` (Reptile's anneal),
+    ``ent_coef_learning_rate`` or ``learning_rate`` (outside RL Zoo) is a linear schedule from ``start`` to 0
+    (``LinearSchedule(start, 0, 1)``), and ``meta_optimizer_class: torch.optim.Adam`` the class.
 
     :param hyperparams: Hyperparameters (modified in place)
     :return: The same dictionary
     """
-    meta_lr = hyperparams.get("meta_learning_rate")
-    if isinstance(meta_lr, str):
-        schedule, _, start = meta_lr.partition("_")
-        if schedule != "lin" or not start:
-            raise ValueError(f"meta_learning_rate must be a number or 'lin_<start>', not {meta_lr!r}")
-        hyperparams["meta_learning_rate"] = LinearSchedule(float(start), 0.0, 1.0)
+    for key in ("learning_rate", "ent_coef_learning_rate", "meta_learning_rate"):
+        value = hyperparams.get(key)
+        if isinstance(value, str):
+            schedule, _, start = value.partition("_")
+            if schedule != "lin" or not start:
+                raise ValueError(f"{key} must be a number or 'lin_<start>', not {value!r}")
+            hyperparams[key] = LinearSchedule(float(start), 0.0, 1.0)
     if isinstance(hyperparams.get("meta_optimizer_class"), str):
         hyperparams["meta_optimizer_class"] = get_class_by_name(hyperparams["meta_optimizer_class"])
     return hyperparams
