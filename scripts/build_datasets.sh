@@ -54,15 +54,20 @@ exists() {
     "$PYTHON" -c "import sys; from sb3_moorl.datasets import dataset_exists; sys.exit(0 if dataset_exists(sys.argv[1]) else 1)" "$1"
 }
 
+# announce ID: say what is built next; fails (skip it) when ID exists and OVERWRITE is not 1
+announce() {
+    if [[ "$OVERWRITE" != "1" ]] && exists "$1"; then
+        echo "== $1 exists, skipped (OVERWRITE=1 rebuilds it)"
+        return 1
+    fi
+    echo "== $1"
+}
+
 # collect ID ARGS...: build one dataset unless it exists
 collect() {
     local id="$1"
     shift
-    if [[ "$OVERWRITE" != "1" ]] && exists "$id"; then
-        echo "== $id exists, skipped (OVERWRITE=1 rebuilds it)"
-        return
-    fi
-    echo "== $id"
+    announce "$id" || return 0
     # shellcheck disable=SC2086  # EXTRA_ARGS is split on purpose
     "$PYTHON" -m sb3_moorl.datasets collect --id "$id" --seed "$SEED" "${overwrite_args[@]}" "$@" $EXTRA_ARGS
 }
@@ -71,11 +76,7 @@ collect() {
 combine() {
     local id="$1"
     shift
-    if [[ "$OVERWRITE" != "1" ]] && exists "$id"; then
-        echo "== $id exists, skipped (OVERWRITE=1 rebuilds it)"
-        return
-    fi
-    echo "== $id"
+    announce "$id" || return 0
     "$PYTHON" -m sb3_moorl.datasets combine "$@" --id "$id" "${overwrite_args[@]}"
 }
 
