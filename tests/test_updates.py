@@ -4,11 +4,13 @@ import math
 
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 from stable_baselines3.common.utils import ConstantSchedule
 
 from sb3_moorl import MOORL
 from sb3_moorl.moorl.updates import copy_parameters, reptile_update, soft_bellman_target, soft_update, squashed_gaussian_sample
+from sb3_moorl.zoo.hyperparams import constructor_hyperparams
 
 
 def _meta_and_adapted() -> tuple[list[th.nn.Parameter], list[th.Tensor]]:
@@ -193,6 +195,30 @@ def test_ent_coef_learning_rate(pendulum_dataset):
     model = MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, learning_rate=6e-4, learning_starts=0)
     model.learn(5)
     assert model.ent_coef_optimizer is not None and model.ent_coef_optimizer.param_groups[0]["lr"] == 6e-4
+
+
+def test_annealed_inner_learning_rate_with_constant_temperature(pendulum_dataset):
+    """
+    The benchmark's ``symmetric-lr-anneal`` control (issue #18): actor and critic follow ``learning_rate: lin_3e-4``
+    over the ``learn()`` call, as in SAC, while the temperature keeps its own constant rate.
+    """
+    options = constructor_hyperparams(
+        dict(meta_update=False, sampling_mode="symmetric", learning_rate="lin_3e-4", ent_coef_learning_rate=3e-4)
+    )
+    model = MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, learning_starts=0, batch_size=8, **options)
+    rates = []
+
+    class RecordRates(BaseCallback):
+        def _on_step(self) -> bool:
+            rates.append((model.inner_actor.optimizer.param_groups[0]["lr"], model.ent_coef_optimizer.param_groups[0]["lr"]))
+            return True
+
+    model.learn(8, callback=RecordRates())
+    actor_rates, temperature_rates = zip(*rates[1:], strict=True)
+    # train() after step n of 8 sets 3e-4 * (1 - n / 8); the callback of step n + 1 sees it
+    assert actor_rates == pytest.approx([3e-4 * (1 - n / 8) for n in range(1, 8)])
+    assert model.inner_critic.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+    assert set(temperature_rates) == {3e-4}
 
 
 @pytest.mark.parametrize("beta1", [0.9, 0.0])
