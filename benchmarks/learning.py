@@ -126,7 +126,7 @@ METHODS: dict[str, dict[str, Any]] = {
     # carried over from earlier iterations (often the other buffer's), not this iteration's batches
     "moorl-inner-beta1-0": dict(policy_kwargs=dict(optimizer_kwargs=dict(betas=[0.0, 0.999]))),
     # 8. (added) Control for the end of the default anneal: on hopper-medium and hopper-random MOORL's final-score win
-    # over symmetric sampling was made in the last 5K steps, where its meta step falls to 0 (issue #14). Symmetric
+    # over symmetric sampling was made in the run's last third, where its meta step falls to 0 (issue #14). Symmetric
     # sampling with the actor's and critic's learning rate annealed to 0 over the run (the temperature's constant):
     # if it gains the same, the win is a step-size anneal, which SAC gets without a meta-update
     "symmetric-lr-anneal": dict(

@@ -67,12 +67,13 @@ class Study:
     based_on: Mapping[str, str] = field(default_factory=dict)
 
 
-# One colour per method in every figure: matplotlib's ten, then more (C10 would repeat C0)
+# One colour per method in every figure, in the order of LABELS: matplotlib's ten, then more (C10 would repeat C0)
 _PALETTE = [f"C{i}" for i in range(10)] + [
     "black", "gold", "teal", "navy", "limegreen", "maroon", "magenta", "sienna", "slategray", "deepskyblue", "darkviolet",
     "crimson",
 ]  # fmt: skip
-COLORS = {method: _PALETTE[i % len(_PALETTE)] for i, method in enumerate(LABELS)}
+# zip(strict=True): a method added without a colour fails here rather than silently reusing another method's
+COLORS = dict(zip(LABELS, _PALETTE, strict=True))
 
 
 def _mean_se(values: Sequence[float]) -> tuple[float, float]:
