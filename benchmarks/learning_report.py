@@ -369,18 +369,27 @@ def _plot(
     def panel(ax: Any, task: str, methods: Sequence[str], key: str, ylabel: str) -> None:
         _panel(ax, by_key, task, methods, key, ylabel, n_seeds)
 
-    n_tasks = len(tasks)
-    columns = 4
-    rows = (n_tasks + columns - 1) // columns
-    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows), squeeze=False)
-    for ax, task in zip(axes.flat, tasks, strict=False):
-        panel(ax, task, main_methods, "normalized_score", "normalised score")
-    for ax in list(axes.flat)[n_tasks:]:
-        ax.axis("off")
-    fig.suptitle("Normalised score, mean ± standard error over seeds")
-    fig.tight_layout()
-    fig.savefig(os.path.join(output, "curves.png"), dpi=110)
-    plt.close(fig)
+    def task_grid(methods: Sequence[str], key: str, ylabel: str, title: str, filename: str) -> None:
+        """One panel per task, four to a row."""
+        columns = 4
+        rows = (len(tasks) + columns - 1) // columns
+        fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows), squeeze=False)
+        for ax, task in zip(axes.flat, tasks, strict=False):
+            panel(ax, task, methods, key, ylabel)
+        for ax in list(axes.flat)[len(tasks) :]:
+            ax.axis("off")
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(os.path.join(output, filename), dpi=110)
+        plt.close(fig)
+
+    task_grid(
+        main_methods,
+        "normalized_score",
+        "normalised score",
+        "Normalised score, mean ± standard error over seeds",
+        "curves.png",
+    )
 
     fig, ax = plt.subplots(figsize=(5, 3.6))
     panel(ax, ablation_task, ablation_methods, "normalized_score", "normalised score")
@@ -388,15 +397,13 @@ def _plot(
     fig.savefig(os.path.join(output, "ablation_k.png"), dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows), squeeze=False)
-    for ax, task in zip(axes.flat, tasks, strict=False):
-        panel(ax, task, [m for m in main_methods if m != "sac"] + ["sac"], "q_value", "mean Q on dataset batch")
-    for ax in list(axes.flat)[n_tasks:]:
-        ax.axis("off")
-    fig.suptitle("Mean Q of the (meta) critic on a fixed batch of dataset transitions")
-    fig.tight_layout()
-    fig.savefig(os.path.join(output, "q_values.png"), dpi=110)
-    plt.close(fig)
+    task_grid(
+        [m for m in main_methods if m != "sac"] + ["sac"],
+        "q_value",
+        "mean Q on dataset batch",
+        "Mean Q of the (meta) critic on a fixed batch of dataset transitions",
+        "q_values.png",
+    )
 
     # Investigation variants (issue #6: why MOORL lags where it does), beside the main methods of their task
     def is_variant(task: str, method: str) -> bool:
