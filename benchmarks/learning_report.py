@@ -67,10 +67,11 @@ class Study:
     based_on: Mapping[str, str] = field(default_factory=dict)
 
 
-# One colour per method in every figure, in the order of LABELS: matplotlib's ten, then more (C10 would repeat C0)
+# One colour per method in every figure, in the order of LABELS: matplotlib's ten, then named colours chosen
+# to stand apart from the others of the same figure (C10 would repeat C0)
 _PALETTE = [f"C{i}" for i in range(10)] + [
-    "black", "gold", "teal", "navy", "limegreen", "maroon", "magenta", "sienna", "slategray", "deepskyblue", "darkviolet",
-    "crimson",
+    "black", "gold", "teal", "navy", "turquoise", "maroon", "magenta", "sienna", "slategray", "deepskyblue", "darkviolet",
+    "goldenrod",
 ]  # fmt: skip
 # zip(strict=True): a method added without a colour fails here rather than silently reusing another method's
 COLORS = dict(zip(LABELS, _PALETTE, strict=True))
