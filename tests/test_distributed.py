@@ -164,14 +164,18 @@ def test_killed_worker_trial_is_failed_and_run_again(pendulum_dataset, postgres_
 def _wait_for_running_trial(
     storage: optuna.storages.BaseStorage, study_name: str, worker: subprocess.Popen, timeout: float = 300
 ) -> optuna.trial.FrozenTrial:
-    """The first trial of ``worker`` that is running and has sampled its hyperparameters."""
+    """
+    The first trial of ``worker`` that is running and has sampled all its hyperparameters. Optuna stores each
+    parameter as it is suggested, so a trial with some ``params`` may still be sampling (a worker killed then leaves
+    a partial set, and its retry samples the rest); the sampler sets the ``batch_size`` attribute after its last one.
+    """
     deadline = time.time() + timeout
     while time.time() < deadline:
         assert worker.poll() is None, "the worker ended before it was killed"
         if any(summary.study_name == study_name for summary in optuna.get_all_study_summaries(storage=storage)):
             study = optuna.load_study(storage=storage, study_name=study_name)
             for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):
-                if trial.user_attrs.get("worker", "").endswith(f":{worker.pid}") and trial.params:
+                if trial.user_attrs.get("worker", "").endswith(f":{worker.pid}") and "batch_size" in trial.user_attrs:
                     return trial
         time.sleep(0.5)
     pytest.fail(f"the worker started no trial in {timeout} s")

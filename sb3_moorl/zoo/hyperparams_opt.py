@@ -56,6 +56,8 @@ def sample_moorl_params(trial: optuna.Trial, n_actions: int, n_envs: int, additi
     offline_ratio = trial.suggest_float("offline_ratio", 0.1, 0.9)
     net_arch = trial.suggest_categorical("net_arch", list(NET_ARCHS))
 
+    # Set after the last suggestion: a running trial with these attributes has all its parameters
+    # (tests/test_distributed.py waits for them before it kills a worker)
     trial.set_user_attr("gamma", 1 - one_minus_gamma)
     trial.set_user_attr("batch_size", 2**batch_size_pow)
 
