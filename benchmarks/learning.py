@@ -14,6 +14,7 @@ sessions and machines.
     python benchmarks/learning.py list                # which cells are done / missing
     python benchmarks/learning.py list --commands | parallel -j 2   # one command per missing cell, any scheduler
     python benchmarks/learning.py run --grid screening   # issue #18: meta-step variants, 2 tuning tasks x 2 seeds
+    python benchmarks/learning.py run --grid validation  # issue #18: the chosen variants on the other 5 tasks, 3 seeds
     python benchmarks/learning.py run --grid long        # issue #18: 100K (and one 300K) cells, resumable
 
 Methods (one class, four settings, same gradient budget: 4 SAC gradient steps per environment step):
@@ -154,6 +155,11 @@ SCREENING_METHODS = (
     "symmetric-lr-anneal",
 )
 SCREENING_SEEDS = (0, 1)
+# The protocol's validation: the variants the screening chose, on the grid's other tasks (not used to choose them),
+# 3 seeds, against the same references. moorl-symmetric-paper-horizon is the one screening variant that tied
+# symmetric sampling on both tuning tasks (docs/moorl.md)
+VALIDATION_TASKS = tuple(task for task in MAIN_TASKS if task not in SCREENING_TASKS)
+VALIDATION_METHODS = ("moorl-symmetric-paper-horizon",)
 # Method names as in the 30K grid, so the report pairs them
 LONG_METHODS = ("moorl", "symmetric")
 
@@ -188,13 +194,18 @@ def screening_grid() -> list[tuple[str, str, int]]:
     ]
 
 
+def validation_grid() -> list[tuple[str, str, int]]:
+    """Issue #18's validation cells (the references' cells are the main grid's)."""
+    return [(task, method, seed) for seed in SEEDS for task in VALIDATION_TASKS for method in VALIDATION_METHODS]
+
+
 def long_grid() -> list[tuple[str, str, int]]:
     """Issue #18's longer budgets: 100K steps with 3 seeds, then one 300K pair."""
     grid = [(task, method, seed) for task in LONG_TASKS for method in LONG_METHODS for seed in SEEDS]
     return grid + [(task, method, 0) for task in LONGEST_TASK for method in LONG_METHODS]
 
 
-GRIDS = {"main": default_grid, "screening": screening_grid, "long": long_grid}
+GRIDS = {"main": default_grid, "screening": screening_grid, "validation": validation_grid, "long": long_grid}
 
 
 def _git_commit() -> str:
@@ -522,6 +533,18 @@ def main() -> None:
                 SCREENING_REFERENCES,
                 SCREENING_SEEDS,
                 "screening.png",
+            ),
+            Study(
+                "Validation of the screening's choice (issue #18)",
+                VALIDATION_TASKS,
+                SCREENING_REFERENCES + VALIDATION_METHODS,
+                SCREENING_REFERENCES,
+                SEEDS,
+                "validation.png",
+                protocol={
+                    **{task: SCREENING_SEEDS for task in SCREENING_TASKS},
+                    **{task: SEEDS for task in VALIDATION_TASKS},
+                },
             ),
             Study(
                 "Longer budgets (issue #18)",

@@ -56,6 +56,8 @@ class Study:
     :param figure: file name of its figure
     :param based_on: for a longer budget, the 30K task each task lengthens: the table then sets the ordering of
         the first method against the first reference at 30K (that grid) beside the one at this budget
+    :param protocol: issue #18's rule for changing MOORL's default, checked for each variant on these tasks (each
+        with the seeds to pair on): the references must be symmetric sampling, then MOORL's current default
     """
 
     title: str
@@ -65,6 +67,7 @@ class Study:
     seeds: Sequence[int]
     figure: str
     based_on: Mapping[str, str] = field(default_factory=dict)
+    protocol: Mapping[str, Sequence[int]] = field(default_factory=dict)
 
 
 # One colour per method in every figure, in the order of LABELS: matplotlib's ten, then named colours chosen
@@ -318,6 +321,67 @@ def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]
                 _difference(averages(task, method), averages(task, reference)),
             ]
             lines.append(f"| {task} | " + " | ".join(row) + " |")
+    if study.protocol:
+        lines += _protocol_lines(study, by_key)
+    return lines
+
+
+def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
+    """
+    Issue #18's rule: a variant may become MOORL's default only if, on every task, it is not below symmetric sampling
+    by more than one combined standard error, and if it is above the current default on average over the tasks.
+    Checked on the final score and on the average score separately, since a verdict must say which it rests on.
+    """
+    baseline, default = study.references
+    measures = {"final": lambda cell: cell["normalized_score"][-1], "average": lambda cell: np.mean(cell["normalized_score"])}
+
+    def scores(task: str, method: str, seeds: Sequence[int], measure: str) -> list[float]:
+        group = [cell for cell in by_key.get((task, method), []) if cell["seed"] in seeds and cell["normalized_score"]]
+        return [float(measures[measure](cell)) for cell in group]
+
+    lines = []
+    for method in (method for method in study.methods if method not in study.references):
+        lines += [
+            "",
+            f"Protocol check for {LABELS.get(method, method)}: on every task not below {LABELS[baseline]} by more "
+            f"than one standard error, and above {LABELS[default]} on average over the tasks. Δ as above, paired "
+            "on the seeds listed (the screening's 2 on its tasks).",
+            "",
+            f"| task | seeds | Δ final vs {LABELS[baseline]} | Δ average vs {LABELS[baseline]} "
+            f"| Δ final vs {LABELS[default]} | Δ average vs {LABELS[default]} |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        below: dict[str, list[str]] = {measure: [] for measure in measures}
+        gains: dict[str, list[float]] = {measure: [] for measure in measures}
+        complete = True
+        for task, seeds in study.protocol.items():
+            row = [task, ", ".join(map(str, seeds))]
+            for reference in (baseline, default):
+                for measure in measures:
+                    ours, theirs = scores(task, method, seeds, measure), scores(task, reference, seeds, measure)
+                    row.append(_difference(ours, theirs))
+                    if len(ours) < len(seeds) or len(theirs) < len(seeds):
+                        complete = False
+                        continue
+                    delta = float(np.mean(ours) - np.mean(theirs))
+                    if reference == baseline and delta < -float(np.hypot(_mean_se(ours)[1], _mean_se(theirs)[1])):
+                        below[measure].append(task)
+                    if reference == default:
+                        gains[measure].append(delta)
+            lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+        if not complete:
+            lines.append("Verdict: not yet, some cells are missing.")
+            continue
+        for measure in measures:
+            mean_gain = float(np.mean(gains[measure]))
+            meets = not below[measure] and mean_gain > 0
+            where = f"on {', '.join(below[measure])}" if below[measure] else "on no task"
+            lines.append(
+                f"- On the {measure} score: below {LABELS[baseline]} by more than one SE {where}; "
+                f"{mean_gain:+.1f} against {LABELS[default]} "
+                f"on average over the {len(gains[measure])} tasks: {'meets' if meets else 'does not meet'} the rule."
+            )
     return lines
 
 

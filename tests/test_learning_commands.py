@@ -70,7 +70,7 @@ def test_every_method_builds_and_records_its_options():
 
 
 def test_issue_18_grids_and_a_started_cell(tmp_path):
-    """The screening and long grids, and a checkpointed cell listed as started (its command resumes it)."""
+    """The screening, validation and long grids, and a checkpointed cell listed as started (its command resumes it)."""
     sys.path.insert(0, os.path.join(REPO, "benchmarks"))
     import learning  # type: ignore[import-not-found]
 
@@ -80,6 +80,11 @@ def test_issue_18_grids_and_a_started_cell(tmp_path):
     # the paper horizon is a screening variant, but its cells are the main grid's (3 seeds): not run twice
     assert not set(screening) & set(learning.default_grid())
     assert {method for _, method, _ in screening} == set(learning.SCREENING_METHODS) - set(learning.MAIN_METHODS)
+    validation = learning.validation_grid()
+    # the protocol's validation: only tasks the screening did not use, 3 seeds, none of the main grid's cells
+    assert {task for task, _, _ in validation} == set(learning.MAIN_TASKS) - set(learning.SCREENING_TASKS)
+    assert {seed for _, _, seed in validation} == set(learning.SEEDS)
+    assert not set(validation) & set(learning.default_grid())
     long_cells = learning.long_grid()
     assert all(method in ("moorl", "symmetric") for _, method, _ in long_cells)
     assert all(learning.TASKS[task].timesteps in (100_000, 300_000) for task, _, _ in long_cells)

@@ -97,3 +97,53 @@ def test_study_section_pairs_seeds_and_sets_the_longer_budget_beside_the_30k_gri
     assert (tmp_path / "screening.png").stat().st_size > 0 and (tmp_path / "long.png").stat().st_size > 0
     # the study's variants have their own figure: none left for investigation.png
     assert not (tmp_path / "investigation.png").exists()
+
+
+def test_protocol_check_applies_issue_18_rule_on_each_measure(tmp_path: Any) -> None:
+    """The rule for a new default, on final and average scores: never below symmetric by > 1 SE, above the default."""
+    from learning_report import Study  # type: ignore[import-not-found]
+
+    tasks = {"a": SimpleNamespace(timesteps=10_000), "b": SimpleNamespace(timesteps=10_000)}
+    variant = "moorl-symmetric-paper-horizon"
+    cells = [
+        # task a, seeds 0 and 1 (a seed-2 cell is left out): the variant's final 61 ± 3 against symmetric's 65 ± 5
+        # (-4 ± 5.8, within one SE), its average 43 ± 4 against 55 ± 5 (-12 ± 6.4, below by more than one SE)
+        _cell("a", "symmetric", 0, [40.0, 60.0], [1.0, 1.0]),
+        _cell("a", "symmetric", 1, [50.0, 70.0], [1.0, 1.0]),
+        _cell("a", "symmetric", 2, [900.0, 900.0], [1.0, 1.0]),
+        _cell("a", variant, 0, [20.0, 58.0], [1.0, 1.0]),
+        _cell("a", variant, 1, [30.0, 64.0], [1.0, 1.0]),
+        _cell("a", "moorl", 0, [20.0, 40.0], [1.0, 1.0]),
+        _cell("a", "moorl", 1, [30.0, 50.0], [1.0, 1.0]),
+        # task b, seeds 0, 1, 2: the variant above both references on both measures
+        *(_cell("b", "symmetric", seed, [10.0, 20.0 + 10 * seed], [1.0, 1.0]) for seed in range(3)),
+        *(_cell("b", variant, seed, [30.0, 50.0 + 10 * seed], [1.0, 1.0]) for seed in range(3)),
+        *(_cell("b", "moorl", seed, [0.0, 10.0 + 10 * seed], [1.0, 1.0]) for seed in range(3)),
+        # a second variant with a cell missing on task b
+        *(_cell(task, "moorl-lookahead", 0, [1.0, 1.0], [1.0, 1.0]) for task in ("a", "b")),
+        _cell("a", "moorl-lookahead", 1, [1.0, 1.0], [1.0, 1.0]),
+    ]
+    study = Study(
+        "Validation",
+        ["b"],
+        ["symmetric", "moorl", variant, "moorl-lookahead"],
+        ["symmetric", "moorl"],
+        [0, 1, 2],
+        "validation.png",
+        protocol={"a": [0, 1], "b": [0, 1, 2]},
+    )
+    write_report(cells, tasks, ["symmetric", "moorl"], "a", ["moorl"], [0, 1, 2], str(tmp_path), [study])
+    report = (tmp_path / "results.md").read_text()
+    ours = report[
+        report.index("Protocol check for MOORL on symmetric batches") : report.index("Protocol check for MOORL, meta")
+    ]
+    assert "| a | 0, 1 | -4.0 ± 5.8 (tie) | -12.0 ± 6.4 (tie) | +16.0 ± 5.8 (win) | +8.0 ± 6.4 (tie) |" in ours
+    # final: never below; +16 on a, +40 on b against the default; average: below on a; +8 and +35
+    assert (
+        "- On the final score: below SAC + symmetric sampling by more than one SE on no task; +28.0 against MOORL (K = 4)"
+        in ours
+    )
+    assert ours.rstrip().endswith("over the 2 tasks: does not meet the rule.")
+    assert "- On the average score: below SAC + symmetric sampling by more than one SE on a; +21.5" in ours
+    assert "over the 2 tasks: meets the rule." in ours
+    assert report.rstrip().split("## Validation")[1].count("Verdict: not yet, some cells are missing.") == 1
