@@ -226,13 +226,25 @@ def write_report(
 
 
 def _study_cells(
-    study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]], task: str, method: str
+    study: Study,
+    by_key: dict[tuple[str, str], list[dict[str, Any]]],
+    task: str,
+    method: str,
+    seeds: Sequence[int] | None = None,
 ) -> list[dict[str, Any]]:
-    return [cell for cell in by_key.get((task, method), []) if cell["seed"] in study.seeds and cell["normalized_score"]]
+    """The finished cells of ``(task, method)`` on ``seeds`` (default: the study's)."""
+    seeds = study.seeds if seeds is None else seeds
+    return [cell for cell in by_key.get((task, method), []) if cell["seed"] in seeds and cell["normalized_score"]]
 
 
 def _score_at(cell: dict[str, Any], step: int) -> float | None:
     return cell["normalized_score"][cell["timesteps"].index(step)] if step in cell["timesteps"] else None
+
+
+def _delta_se(first: Sequence[float], second: Sequence[float]) -> tuple[float, float]:
+    """Difference of the means and their combined standard error (NaN with fewer than 2 values on a side)."""
+    (mean_a, se_a), (mean_b, se_b) = _mean_se(first), _mean_se(second)
+    return mean_a - mean_b, float(np.hypot(se_a, se_b))
 
 
 def _difference(first: Sequence[float], second: Sequence[float]) -> str:
@@ -242,10 +254,9 @@ def _difference(first: Sequence[float], second: Sequence[float]) -> str:
     """
     if not first or not second:
         return "missing"
-    (mean_a, se_a), (mean_b, se_b) = _mean_se(first), _mean_se(second)
+    delta, se = _delta_se(first, second)
     if min(len(first), len(second)) < 2:
-        return f"{mean_a - mean_b:+.1f} (too few seeds for an error)"
-    delta, se = mean_a - mean_b, float(np.hypot(se_a, se_b))
+        return f"{delta:+.1f} (too few seeds for an error)"
     verdict = "win" if delta > 2 * se else "loss" if delta < -2 * se else "tie"
     return f"{delta:+.1f} ± {se:.1f} ({verdict})"
 
@@ -336,8 +347,7 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
     measures = {"final": lambda cell: cell["normalized_score"][-1], "average": lambda cell: np.mean(cell["normalized_score"])}
 
     def scores(task: str, method: str, seeds: Sequence[int], measure: str) -> list[float]:
-        group = [cell for cell in by_key.get((task, method), []) if cell["seed"] in seeds and cell["normalized_score"]]
-        return [float(measures[measure](cell)) for cell in group]
+        return [float(measures[measure](cell)) for cell in _study_cells(study, by_key, task, method, seeds)]
 
     lines = []
     for method in (method for method in study.methods if method not in study.references):
@@ -363,8 +373,8 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
                     if len(ours) < len(seeds) or len(theirs) < len(seeds):
                         complete = False
                         continue
-                    delta = float(np.mean(ours) - np.mean(theirs))
-                    if reference == baseline and delta < -float(np.hypot(_mean_se(ours)[1], _mean_se(theirs)[1])):
+                    delta, se = _delta_se(ours, theirs)
+                    if reference == baseline and delta < -se:
                         below[measure].append(task)
                     if reference == default:
                         gains[measure].append(delta)
