@@ -7,7 +7,8 @@ steps with 10 deterministic episodes, scored D4RL-normalised against the dataset
 writes its own JSON file as soon as it ends; finished cells are skipped, so the grid can be spread over several
 sessions and machines.
 
-    python benchmarks/learning.py datasets            # build the local datasets the tasks need (teachers in ../shared/agents)
+    python benchmarks/learning.py datasets            # build the tasks' datasets (teachers in ../shared/agents), pinned:
+                                                      # the cells' reference scores and medium noise, dataset_pins.json
     python benchmarks/learning.py run --jobs 2        # run the missing cells, two processes
     python benchmarks/learning.py run --tasks hopper-medium --methods moorl --seeds 0
     python benchmarks/learning.py report              # table (markdown) and curves (PNG) from the finished cells
@@ -26,6 +27,7 @@ meta-update), ``moorl`` (paper defaults, K = 4, the meta step annealed over the 
 
 import argparse
 import json
+import math
 import os
 import platform
 import shlex
@@ -41,6 +43,13 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_RESULTS = os.path.join(HERE, "results", "learning")
 RESULTS, CELLS = DEFAULT_RESULTS, os.path.join(DEFAULT_RESULTS, "cells")
 DEFAULT_STORE = os.path.join(HERE, ".minari")  # git-ignored: datasets are rebuilt, not committed
+# The teachers' rollouts, and so the reference scores and the calibrated medium noise, come out differently on
+# another CPU (torch's kernels differ in the last bits and MuJoCo's chaos amplifies them; docs/datasets.md). The
+# grid's cells were scored with these reference scores: `datasets` builds with them, and a cell refuses a dataset
+# whose reference scores differ (its scores would not be comparable with the other cells')
+DATASET_PINS_FILE = os.path.join(HERE, "dataset_pins.json")
+with open(DATASET_PINS_FILE) as pins_file:
+    DATASET_PINS: dict[str, dict[str, float]] = json.load(pins_file)
 
 
 @dataclass(frozen=True)
@@ -272,6 +281,7 @@ def run_cell(
 
     model_options = constructor_hyperparams(dict(options))
     ref_min, ref_max = get_reference_scores(task.dataset_id)
+    check_reference_scores(task.dataset_id, ref_min, ref_max)
     commit = _git_commit()  # the code this process runs: read at the start, not when the cell ends
     folder = checkpoint_folder(task_name, method, seed)
     checkpoint = read_checkpoint(folder)
@@ -314,6 +324,12 @@ def run_cell(
     th.manual_seed(1234 + seed)
     probe = probe_buffer.sample(1024)
     th.random.set_rng_state(generator_state)
+    # What the cell learned from: datasets rebuilt on another machine hold other episodes (DATASET_PINS)
+    dataset_summary = {
+        "episodes": dataset.total_episodes,
+        "steps": dataset.total_steps,
+        "mean_episode_return": float(np.mean([episode.rewards.sum() for episode in dataset.iterate_episodes()])),
+    }
     q_values: list[float] = []
     elapsed, resumed_at = 0.0, []
     if checkpoint is not None:
@@ -381,6 +397,7 @@ def run_cell(
         "q_value": q_values,
         "ref_min_score": ref_min,
         "ref_max_score": ref_max,
+        "dataset": dataset_summary,
         "wall_time_s": round(elapsed, 1),
         "resumed_at": resumed_at,
         "commit": commit,
@@ -400,6 +417,25 @@ def run_cell(
     os.replace(path + ".tmp", path)  # a cell file exists only when the cell is complete
     shutil.rmtree(folder, ignore_errors=True)
     return result
+
+
+def check_reference_scores(dataset_id: str, ref_min: float | None, ref_max: float | None) -> None:
+    """Raise if a pinned dataset was built with other reference scores than the grid's cells were scored with."""
+    pins = DATASET_PINS.get(dataset_id)
+    if pins is None:
+        return
+
+    def close(found: float | None, pinned: float) -> bool:
+        # float noise allowed: MountainCar's teacher scores 95.10187389... on one CPU, 95.10187362... on another
+        return found is not None and math.isclose(found, pinned, rel_tol=1e-6)
+
+    if not (close(ref_min, pins["ref_min_score"]) and close(ref_max, pins["ref_max_score"])):
+        raise ValueError(
+            f"{dataset_id} has reference scores {ref_min} / {ref_max}, but the grid's cells were scored with "
+            f"{pins['ref_min_score']} / {pins['ref_max_score']} ({os.path.basename(DATASET_PINS_FILE)}): its "
+            "normalised scores would not be comparable. It was built without the pins (e.g. by build_datasets.sh alone): "
+            "rebuild it with `python benchmarks/learning.py datasets --overwrite`"
+        )
 
 
 def command_run(args: argparse.Namespace) -> None:
@@ -477,6 +513,7 @@ def command_datasets(args: argparse.Namespace) -> None:
     """Build the datasets of the tasks with the project's collector (scripts/build_datasets.sh)."""
     script = os.path.join(HERE, os.pardir, "scripts", "build_datasets.sh")
     env = {**os.environ, "DATASETS": "hopper halfcheetah walker2d pointmaze mountaincar", "STEPS": str(args.steps)}
+    env.update(PINS=DATASET_PINS_FILE, **({"OVERWRITE": "1"} if args.overwrite else {}))
     # The grid's qualities: medium-replay (a training run per environment, hours) is not one of its tasks
     env.setdefault("LEVELS", "random medium expert medium-expert")
     env.setdefault("AGENTS_DIR", os.path.join(HERE, os.pardir, os.pardir, "shared", "agents"))
@@ -514,6 +551,7 @@ def main() -> None:
     )
     datasets = sub.add_parser("datasets", help="build the local datasets")
     datasets.add_argument("--steps", type=int, default=100_000, help="transitions per locomotion dataset")
+    datasets.add_argument("--overwrite", action="store_true", help="rebuild the datasets that exist")
     args = parser.parse_args()
     os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(args.store)
     set_results_folder(args.results)

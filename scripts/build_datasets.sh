@@ -23,6 +23,9 @@
 #   OVERWRITE    1: rebuild existing datasets
 #   PYTHON       python interpreter (default python)
 #   EXTRA_ARGS   more arguments for every `collect`, e.g. "--no-progress --ref-episodes 20"
+#   PINS         JSON file of per-dataset `collect` arguments, {"local/hopper/medium-v0": {"noise_sigma": 0.2, ...}}:
+#                the learning benchmark pins its datasets' reference scores and medium noise with it
+#                (benchmarks/dataset_pins.json), since both come out differently on another CPU (docs/datasets.md)
 #
 # Runtime on one CPU core (torch with 1 thread): about 4 min in all with STEPS=MAZE_STEPS=10000 and
 # SMALL_STEPS=2000 (measured, without medium-replay); at the defaults, about 3 min per locomotion environment,
@@ -44,6 +47,7 @@ LEVELS="${LEVELS:-random medium expert medium-expert medium-replay}"
 OVERWRITE="${OVERWRITE:-0}"
 PYTHON="${PYTHON:-python}"
 EXTRA_ARGS="${EXTRA_ARGS:-}"
+PINS="${PINS:-}"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 
 overwrite_args=()
@@ -64,13 +68,25 @@ announce() {
     echo "== $1"
 }
 
+# pinned ID: the PINS file's arguments for ID, one per line ("--noise-sigma" then "0.2"); nothing without PINS
+pinned() {
+    [[ -n "$PINS" ]] || return 0
+    "$PYTHON" -c '
+import json, sys
+for key, value in json.load(open(sys.argv[1])).get(sys.argv[2], {}).items():
+    print("--" + key.replace("_", "-")); print(repr(value))' "$PINS" "$1"
+}
+
 # collect ID ARGS...: build one dataset unless it exists
 collect() {
     local id="$1"
     shift
     announce "$id" || return 0
+    local text pins=()
+    text="$(pinned "$id")"  # an assignment, so that a broken PINS file stops the build (set -e)
+    [[ -z "$text" ]] || mapfile -t pins <<< "$text"
     # shellcheck disable=SC2086  # EXTRA_ARGS is split on purpose
-    "$PYTHON" -m sb3_moorl.datasets collect --id "$id" --seed "$SEED" "${overwrite_args[@]}" "$@" $EXTRA_ARGS
+    "$PYTHON" -m sb3_moorl.datasets collect --id "$id" --seed "$SEED" "${overwrite_args[@]}" "$@" "${pins[@]}" $EXTRA_ARGS
 }
 
 # combine ID SOURCES...: concatenate datasets unless the result exists

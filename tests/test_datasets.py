@@ -3,7 +3,10 @@ Tests of sb3_moorl.datasets: writing, collecting, reference scores, CLI. All dat
 Minari store of conftest.py's autouse fixture ``minari_store``).
 """
 
+import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -376,6 +379,22 @@ def test_cli(capsys, sac_pendulum):
 
 
 FAST_CLI = ["--ref-random-episodes", "2", "--ref-episodes", "1", "--no-progress", "--quiet"]
+
+
+@pytest.mark.slow
+def test_build_script_applies_pins(sac_pendulum, tmp_path):
+    """build_datasets.sh gives a dataset its PINS entry's arguments (the learning benchmark's reference scores)."""
+    pins = tmp_path / "pins.json"
+    pins.write_text(json.dumps({"local/pendulum/expert-v0": {"ref_min_score": -1500.25, "ref_max_score": -140.125}}))
+    script = Path(__file__).resolve().parents[1] / "scripts" / "build_datasets.sh"
+    settings = dict(DATASETS="pendulum", SMALL_STEPS="200", AGENTS_DIR=os.path.dirname(sac_pendulum), PINS=str(pins))
+    env = {**os.environ, **settings, "PYTHON": sys.executable, "EXTRA_ARGS": "--no-progress --quiet"}
+    subprocess.run(["bash", str(script)], env=env, check=True, capture_output=True)
+    metadata = minari.load_dataset("local/pendulum/expert-v0").storage.metadata
+    assert (metadata["ref_min_score"], metadata["ref_max_score"]) == (-1500.25, -140.125)
+    pins.write_text("{not json")  # a broken PINS file stops the build instead of building without its pins
+    build = subprocess.run(["bash", str(script)], env={**env, "OVERWRITE": "1"}, capture_output=True, text=True)
+    assert build.returncode != 0 and "JSONDecodeError" in build.stderr
 
 
 @pytest.mark.skipif(not (AGENTS_DIR / "tqc_Hopper.zip").exists(), reason="teacher files not available")

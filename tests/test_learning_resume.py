@@ -76,6 +76,7 @@ def test_cell_resumes_where_it_stopped(tiny_task):
     assert result["timesteps"] == [50, 100, 150, 200, 250, 300]
     assert len(result["normalized_score"]) == len(result["q_value"]) == 6
     assert result["resumed_at"] == [200]
+    assert result["dataset"]["episodes"] == 3 and result["dataset"]["steps"] == 600
     assert not os.path.exists(folder)
     with open(learning.cell_path(TASK, "moorl", 0)) as file:
         assert json.load(file)["timesteps"] == result["timesteps"]
@@ -92,3 +93,17 @@ def test_cell_resumes_where_it_stopped(tiny_task):
 def test_checkpoints_fall_on_evaluations(tiny_task):
     with pytest.raises(ValueError, match="multiple of eval_freq"):
         learning.run_cell(TASK, "moorl", 0, checkpoint_freq=75)
+
+
+def test_cell_refuses_a_dataset_scored_otherwise(tiny_task, monkeypatch):
+    """A dataset rebuilt with other reference scores than the grid's pins would give incomparable scores."""
+    monkeypatch.setitem(learning.DATASET_PINS, tiny_task.dataset_id, dict(ref_min_score=-1400.0, ref_max_score=-100.0))
+    with pytest.raises(ValueError, match=r"reference scores -1400.0 / -150.0, but .* -1400.0 / -100.0.*--overwrite"):
+        learning.run_cell(TASK, "moorl", 0)
+    assert not os.path.exists(learning.cell_path(TASK, "moorl", 0))
+    # within float noise of the pins (the same teacher's return, measured on another CPU): accepted
+    learning.check_reference_scores(tiny_task.dataset_id, -1400.0, -100.0 * (1 + 1e-9))
+
+
+def test_pins_cover_the_grid_datasets():
+    assert {task.dataset_id for task in learning.TASKS.values()} == set(learning.DATASET_PINS)
