@@ -44,7 +44,7 @@ DEFAULT_RESULTS = os.path.join(HERE, "results", "learning")
 RESULTS, CELLS = DEFAULT_RESULTS, os.path.join(DEFAULT_RESULTS, "cells")
 DEFAULT_STORE = os.path.join(HERE, ".minari")  # git-ignored: datasets are rebuilt, not committed
 # The teachers' rollouts, and so the reference scores and the calibrated medium noise, come out differently on
-# another CPU (torch's kernels differ in the last bits and MuJoCo's chaos amplifies them; docs/datasets.md). The
+# another CPU (most likely torch's kernels, amplified by MuJoCo's chaos; docs/datasets.md). The
 # grid's cells were scored with these reference scores: `datasets` builds with them, and a cell refuses a dataset
 # whose reference scores differ (its scores would not be comparable with the other cells')
 DATASET_PINS_FILE = os.path.join(HERE, "dataset_pins.json")
