@@ -226,6 +226,14 @@ def _git_commit() -> str:
         return "unknown"
 
 
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as file:
+            return next(line.split(":", 1)[1].strip() for line in file if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
 def checkpoint_folder(task: str, method: str, seed: int) -> str:
     return os.path.join(RESULTS, "checkpoints", cell_name(task, method, seed))
 
@@ -255,6 +263,7 @@ def run_cell(
     import gymnasium as gym
     import gymnasium_robotics
     import minari
+    import mujoco
     import numpy as np
     import stable_baselines3
     import torch as th
@@ -407,8 +416,13 @@ def run_cell(
             "torch": th.__version__,
             "minari": minari.__version__,
             "numpy": np.__version__,
+            "gymnasium": gym.__version__,
+            "gymnasium_robotics": gymnasium_robotics.__version__,
+            "mujoco": mujoco.__version__,
             "python": platform.python_version(),
         },
+        # the same seed gives other episodes on another CPU (docs/datasets.md): the machine is part of the result
+        "machine": {"cpu": _cpu_model(), "torch_cpu_capability": th.backends.cpu.get_cpu_capability()},
     }
     os.makedirs(CELLS, exist_ok=True)
     path = cell_path(task_name, method, seed)

@@ -77,6 +77,7 @@ def test_cell_resumes_where_it_stopped(tiny_task):
     assert len(result["normalized_score"]) == len(result["q_value"]) == 6
     assert result["resumed_at"] == [200]
     assert result["dataset"]["episodes"] == 3 and result["dataset"]["steps"] == 600
+    assert {"mujoco", "gymnasium"} <= set(result["versions"]) and result["machine"]["torch_cpu_capability"]
     assert not os.path.exists(folder)
     with open(learning.cell_path(TASK, "moorl", 0)) as file:
         assert json.load(file)["timesteps"] == result["timesteps"]
