@@ -237,6 +237,12 @@ def _study_cells(
     return [cell for cell in by_key.get((task, method), []) if cell["seed"] in seeds and cell["normalized_score"]]
 
 
+def _common_seeds(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]], task: str, *methods: str) -> list[int]:
+    """The study's seeds on which every one of ``methods`` has a finished cell: a difference is paired on these."""
+    have = [{cell["seed"] for cell in _study_cells(study, by_key, task, method)} for method in methods]
+    return [seed for seed in study.seeds if all(seed in seeds for seeds in have)]
+
+
 def _score_at(cell: dict[str, Any], step: int) -> float | None:
     return cell["normalized_score"][cell["timesteps"].index(step)] if step in cell["timesteps"] else None
 
@@ -264,19 +270,19 @@ def _difference(first: Sequence[float], second: Sequence[float]) -> str:
 def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
     n_seeds = len(study.seeds)
 
-    def finals(task: str, method: str) -> list[float]:
-        return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, task, method)]
+    def finals(task: str, method: str, seeds: Sequence[int] | None = None) -> list[float]:
+        return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, task, method, seeds)]
 
-    def averages(task: str, method: str) -> list[float]:
-        return [float(np.mean(cell["normalized_score"])) for cell in _study_cells(study, by_key, task, method)]
+    def averages(task: str, method: str, seeds: Sequence[int] | None = None) -> list[float]:
+        return [float(np.mean(cell["normalized_score"])) for cell in _study_cells(study, by_key, task, method, seeds)]
 
     titles = "".join(f" Δ final vs {LABELS[r]} | Δ average vs {LABELS[r]} |" for r in study.references)
     lines = [
         "",
         f"## {study.title}",
         "",
-        f"Seeds {list(study.seeds)} for every method (cells of other seeds are left out, so that differences are "
-        "paired by seed); Δ: difference of the means ± their combined standard error.",
+        f"Seeds {list(study.seeds)} for every method (cells of other seeds are left out); Δ: difference of the "
+        "means ± their combined standard error, on the seeds both methods have (paired by seed).",
         "",
         "| task | method | seeds | first evaluation | final score | average score | final Q |" + titles,
         "| --- | --- | --- | --- | --- | --- | --- |" + " --- | --- |" * len(study.references),
@@ -299,9 +305,10 @@ def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]
                 if method == reference:
                     row += ["—", "—"]
                 else:
+                    paired = _common_seeds(study, by_key, task, method, reference)
                     row += [
-                        _difference(finals(task, method), finals(task, reference)),
-                        _difference(averages(task, method), averages(task, reference)),
+                        _difference(finals(task, method, paired), finals(task, reference, paired)),
+                        _difference(averages(task, method, paired), averages(task, reference, paired)),
                     ]
             lines.append("| " + " | ".join(row) + " |")
     if study.based_on:
@@ -367,10 +374,11 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
         for task, seeds in study.protocol.items():
             row = [task, ", ".join(map(str, seeds))]
             for reference in (baseline, default):
+                paired = [seed for seed in _common_seeds(study, by_key, task, method, reference) if seed in seeds]
                 for measure in measures:
-                    ours, theirs = scores(task, method, seeds, measure), scores(task, reference, seeds, measure)
+                    ours, theirs = scores(task, method, paired, measure), scores(task, reference, paired, measure)
                     row.append(_difference(ours, theirs))
-                    if len(ours) < len(seeds) or len(theirs) < len(seeds):
+                    if len(paired) < len(seeds):
                         complete = False
                         continue
                     delta, se = _delta_se(ours, theirs)

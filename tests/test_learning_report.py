@@ -147,3 +147,11 @@ def test_protocol_check_applies_issue_18_rule_on_each_measure(tmp_path: Any) -> 
     assert "- On the average score: below SAC + symmetric sampling by more than one SE on a; +21.5" in ours
     assert "over the 2 tasks: meets the rule." in ours
     assert report.rstrip().split("## Validation")[1].count("Verdict: not yet, some cells are missing.") == 1
+    # a variant that misses seeds is compared on the seeds it has, in the study's table and in the protocol check:
+    # its seed 0 (final 1, average 1) against the references' seed 0 (symmetric 20 / 15, the default 10 / 5), not
+    # against their means over 3 seeds (30 / 20 and 20 / 10)
+    validation = report.split("## Validation")[1].splitlines()
+    lookahead_row = next(line for line in validation if line.startswith("| b | MOORL, meta step 0.5"))
+    deltas = " | ".join(f"{delta} (too few seeds for an error)" for delta in ("-19.0", "-14.0", "-9.0", "-4.0"))
+    assert lookahead_row.endswith(f"| {deltas} |")
+    assert f"| b | 0, 1, 2 | {deltas} |" in report
