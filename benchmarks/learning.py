@@ -274,6 +274,7 @@ def run_cell(
     from sb3_moorl import MOORL
     from sb3_moorl.callbacks import NormalizedScoreEvalCallback, get_reference_scores
     from sb3_moorl.checkpoints import read_checkpoint, write_checkpoint
+    from sb3_moorl.datasets import summarize_dataset
     from sb3_moorl.offline import OfflineBuffer
 
     gym.register_envs(gymnasium_robotics)
@@ -334,11 +335,8 @@ def run_cell(
     probe = probe_buffer.sample(1024)
     th.random.set_rng_state(generator_state)
     # What the cell learned from: datasets rebuilt on another machine hold other episodes (DATASET_PINS)
-    dataset_summary = {
-        "episodes": dataset.total_episodes,
-        "steps": dataset.total_steps,
-        "mean_episode_return": float(np.mean([episode.rewards.sum() for episode in dataset.iterate_episodes()])),
-    }
+    summary = summarize_dataset(dataset)  # the collector's own figures (docs/datasets.md), cut episodes left out
+    dataset_summary = {"episodes": summary.n_episodes, "steps": summary.n_steps, "mean_episode_return": summary.mean_return}
     q_values: list[float] = []
     elapsed, resumed_at = 0.0, []
     if checkpoint is not None:
