@@ -243,6 +243,11 @@ def _common_seeds(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any
     return [seed for seed in study.seeds if all(seed in seeds for seeds in have)]
 
 
+def _cpus(cells: Sequence[dict[str, Any]]) -> str:
+    """The CPU models ``cells`` ran on; "not recorded" for cells older than the record (issue #18)."""
+    return ", ".join(sorted({cell.get("machine", {}).get("cpu") or "not recorded" for cell in cells})) or "none"
+
+
 def _score_at(cell: dict[str, Any], step: int) -> float | None:
     return cell["normalized_score"][cell["timesteps"].index(step)] if step in cell["timesteps"] else None
 
@@ -362,11 +367,12 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
             "",
             f"Protocol check for {LABELS.get(method, method)}: on every task not below {LABELS[baseline]} by more "
             f"than one standard error, and above {LABELS[default]} on average over the tasks. Δ as above, paired "
-            "on the seeds listed (the screening's 2 on its tasks).",
+            "on the seeds listed (the screening's 2 on its tasks). The last column says where the cells ran: a seed "
+            "is common randomness only on one kind of CPU, so a pairing across CPUs is noisier (docs/moorl.md).",
             "",
             f"| task | seeds | Δ final vs {LABELS[baseline]} | Δ average vs {LABELS[baseline]} "
-            f"| Δ final vs {LABELS[default]} | Δ average vs {LABELS[default]} |",
-            "| --- | --- | --- | --- | --- | --- |",
+            f"| Δ final vs {LABELS[default]} | Δ average vs {LABELS[default]} | CPU: variant / references |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
         ]
         below: dict[str, list[str]] = {measure: [] for measure in measures}
         gains: dict[str, list[float]] = {measure: [] for measure in measures}
@@ -386,6 +392,8 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
                         below[measure].append(task)
                     if reference == default:
                         gains[measure].append(delta)
+            references = [cell for name in (baseline, default) for cell in _study_cells(study, by_key, task, name, seeds)]
+            row.append(f"{_cpus(_study_cells(study, by_key, task, method, seeds))} / {_cpus(references)}")
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
         if not complete:

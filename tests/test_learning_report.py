@@ -111,7 +111,7 @@ def test_protocol_check_applies_issue_18_rule_on_each_measure(tmp_path: Any) -> 
         _cell("a", "symmetric", 0, [40.0, 60.0], [1.0, 1.0]),
         _cell("a", "symmetric", 1, [50.0, 70.0], [1.0, 1.0]),
         _cell("a", "symmetric", 2, [900.0, 900.0], [1.0, 1.0]),
-        _cell("a", variant, 0, [20.0, 58.0], [1.0, 1.0]),
+        {**_cell("a", variant, 0, [20.0, 58.0], [1.0, 1.0]), "machine": {"cpu": "AMD EPYC"}},
         _cell("a", variant, 1, [30.0, 64.0], [1.0, 1.0]),
         _cell("a", "moorl", 0, [20.0, 40.0], [1.0, 1.0]),
         _cell("a", "moorl", 1, [30.0, 50.0], [1.0, 1.0]),
@@ -137,7 +137,9 @@ def test_protocol_check_applies_issue_18_rule_on_each_measure(tmp_path: Any) -> 
     ours = report[
         report.index("Protocol check for MOORL on symmetric batches") : report.index("Protocol check for MOORL, meta")
     ]
-    assert "| a | 0, 1 | -4.0 ± 5.8 (tie) | -12.0 ± 6.4 (tie) | +16.0 ± 5.8 (win) | +8.0 ± 6.4 (tie) |" in ours
+    # the last column: where the cells ran (the fixture's cells predate the machine record, but one)
+    row_a = "| a | 0, 1 | -4.0 ± 5.8 (tie) | -12.0 ± 6.4 (tie) | +16.0 ± 5.8 (win) | +8.0 ± 6.4 (tie) |"
+    assert row_a + " AMD EPYC, not recorded / not recorded |" in ours
     # final: never below; +16 on a, +40 on b against the default; average: below on a; +8 and +35
     assert (
         "- On the final score: below SAC + symmetric sampling by more than one SE on no task; +28.0 against MOORL (K = 4)"
