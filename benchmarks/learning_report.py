@@ -1,7 +1,7 @@
 """Table (markdown) and learning curves (PNG) of the learning benchmark, rebuilt from whatever cells are done."""
 
 import os
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -215,9 +215,8 @@ def write_report(
     figures = ["curves.png", "ablation_k.png", "q_values.png", "investigation.png", *(study.figure for study in studies)]
     lines += ["", f"Cells done: {done}. Plots: {', '.join(f'`{name}`' for name in figures)}."]
     if cells:
-        versions = cells[0]["versions"]
         commits = sorted({cell["commit"][:10] for cell in cells})
-        lines.append(f"Versions: {', '.join(f'{k} {v}' for k, v in versions.items())}; commits {', '.join(commits)}.")
+        lines.append(f"Versions: {_tally(cells)}; commits {', '.join(commits)}.")
     os.makedirs(output, exist_ok=True)
     with open(os.path.join(output, "results.md"), "w") as file:
         file.write("\n".join(lines) + "\n")
@@ -241,6 +240,22 @@ def _common_seeds(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any
     """The study's seeds on which every one of ``methods`` has a finished cell: a difference is paired on these."""
     have = [{cell["seed"] for cell in _study_cells(study, by_key, task, method)} for method in methods]
     return [seed for seed in study.seeds if all(seed in seeds for seeds in have)]
+
+
+def _tally(cells: Sequence[dict[str, Any]]) -> str:
+    """
+    Each package's version over the cells, and the CPUs they ran on, with the number of cells where they differ:
+    cells of several sessions may have run on other installs and machines (issue #18). "not recorded" for cells
+    older than a record.
+    """
+    records = [{**cell["versions"], "cpu": cell.get("machine", {}).get("cpu")} for cell in cells]
+    keys = [*dict.fromkeys(key for cell in cells for key in cell["versions"]), "cpu"]
+    parts = []
+    for key in keys:
+        counts = Counter(str(record.get(key) or "not recorded") for record in records)
+        values = [value if len(counts) == 1 else f"{value} ({n} of {len(records)})" for value, n in sorted(counts.items())]
+        parts.append(f"{key} {' / '.join(values)}")
+    return ", ".join(parts)
 
 
 def _cpus(cells: Sequence[dict[str, Any]]) -> str:

@@ -29,7 +29,12 @@ def test_report_marks_missing_cells_and_plots_investigation_variants(tmp_path: A
         _cell("maze", "symmetric", 1, [50.0, 100.0], [1.0, 3.0]),
         _cell("maze", "moorl", 0, [30.0, 80.0], [2.0, 8.0]),
         _cell("maze", "moorl", 1, [40.0, 90.0], [2.0, 9.0]),
-        _cell("maze", "moorl-symmetric", 0, [70.0, 95.0], [1.0, 2.5]),
+        # a cell of a later session: another install and a recorded machine
+        {
+            **_cell("maze", "moorl-symmetric", 0, [70.0, 95.0], [1.0, 2.5]),
+            "versions": {"sb3_moorl": "test", "mujoco": "4.1.0"},
+            "machine": {"cpu": "AMD EPYC"},
+        },
     ]
     write_report(cells, tasks, ["sac", "symmetric", "moorl"], "hopper", ["moorl-k2", "moorl"], [0, 1], str(tmp_path))
 
@@ -44,6 +49,8 @@ def test_report_marks_missing_cells_and_plots_investigation_variants(tmp_path: A
     assert "| maze | MOORL (K = 4) | 2 | 35.0 ± 5.0 | 85.0 ± 5.0 | 60.0 ± 5.0 | 8.5 ± 0.5 |" in report
     assert "| maze | MOORL on symmetric batches | 1 | 70.0 (1/2 seeds) |" in report
     assert "Cells done: 5." in report
+    tally = "sb3_moorl test, mujoco 4.1.0 (1 of 5) / not recorded (4 of 5), cpu AMD EPYC (1 of 5) / not recorded (4 of 5)"
+    assert f"Versions: {tally}; commits 0123456789." in report
     for figure in ("curves.png", "ablation_k.png", "q_values.png", "investigation.png"):
         assert (tmp_path / figure).stat().st_size > 0
 
