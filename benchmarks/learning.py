@@ -209,8 +209,12 @@ def validation_grid() -> list[tuple[str, str, int]]:
 
 
 def long_grid() -> list[tuple[str, str, int]]:
-    """Issue #18's longer budgets: 100K steps with 3 seeds, then one 300K pair."""
-    grid = [(task, method, seed) for task in LONG_TASKS for method in LONG_METHODS for seed in SEEDS]
+    """
+    Issue #18's longer budgets: 100K steps with 3 seeds, then one 300K pair. Ordered by (task, seed), then method,
+    so that ``run --jobs 2`` runs a pair side by side: one machine and one install for both sides of a paired
+    difference, since the same seed gives other episodes on another CPU (docs/datasets.md).
+    """
+    grid = [(task, method, seed) for task in LONG_TASKS for seed in SEEDS for method in LONG_METHODS]
     return grid + [(task, method, 0) for task in LONGEST_TASK for method in LONG_METHODS]
 
 

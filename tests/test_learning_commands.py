@@ -87,6 +87,9 @@ def test_issue_18_grids_and_a_started_cell(tmp_path):
     assert not set(validation) & set(learning.default_grid())
     long_cells = learning.long_grid()
     assert all(method in ("moorl", "symmetric") for _, method, _ in long_cells)
+    # a pair at a time (`run --jobs 2` runs both sides of a paired difference on one machine, side by side)
+    pairs = [long_cells[i : i + 2] for i in range(0, len(long_cells), 2)]
+    assert all({a[0], a[2]} == {b[0], b[2]} and {a[1], b[1]} == {"moorl", "symmetric"} for a, b in pairs)
     assert all(learning.TASKS[task].timesteps in (100_000, 300_000) for task, _, _ in long_cells)
     assert not {task for task, _, _ in learning.default_grid()} & {*learning.LONG_TASKS, *learning.LONGEST_TASK}
 
