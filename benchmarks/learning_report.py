@@ -391,7 +391,7 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
         ]
         below: dict[str, list[str]] = {measure: [] for measure in measures}
         gains: dict[str, list[float]] = {measure: [] for measure in measures}
-        complete = True
+        incomplete: list[str] = []  # the tasks with cells missing
         for task, seeds in study.protocol.items():
             row = [task, ", ".join(map(str, seeds))]
             for reference in (baseline, default):
@@ -400,7 +400,7 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
                     ours, theirs = scores(task, method, paired, measure), scores(task, reference, paired, measure)
                     row.append(_difference(ours, theirs))
                     if len(paired) < len(seeds):
-                        complete = False
+                        incomplete += [task] if task not in incomplete else []
                         continue
                     delta, se = _delta_se(ours, theirs)
                     if reference == baseline and delta < -se:
@@ -411,18 +411,23 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
             row.append(f"{_cpus(_study_cells(study, by_key, task, method, seeds))} / {_cpus(references)}")
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
-        if not complete:
-            lines.append("Verdict: not yet, some cells are missing.")
-            continue
         for measure in measures:
-            mean_gain = float(np.mean(gains[measure]))
-            meets = not below[measure] and mean_gain > 0
             where = f"on {', '.join(below[measure])}" if below[measure] else "on no task"
-            lines.append(
-                f"- On the {measure} score: below {LABELS[baseline]} by more than one SE {where}; "
-                f"{mean_gain:+.1f} against {LABELS[default]} "
-                f"on average over the {len(gains[measure])} tasks: {'meets' if meets else 'does not meet'} the rule."
-            )
+            if incomplete and below[measure]:  # "on every task" already fails: no missing cell can change that
+                lines.append(
+                    f"- On the {measure} score: below {LABELS[baseline]} by more than one SE {where}: does not meet "
+                    f"the rule, whatever the missing cells ({', '.join(incomplete)}) show."
+                )
+            elif incomplete:
+                lines.append(f"- On the {measure} score: not yet, cells are missing on {', '.join(incomplete)}.")
+            else:
+                mean_gain = float(np.mean(gains[measure]))
+                meets = not below[measure] and mean_gain > 0
+                lines.append(
+                    f"- On the {measure} score: below {LABELS[baseline]} by more than one SE {where}; "
+                    f"{mean_gain:+.1f} against {LABELS[default]} on average over the {len(gains[measure])} tasks: "
+                    f"{'meets' if meets else 'does not meet'} the rule."
+                )
     return lines
 
 

@@ -129,11 +129,13 @@ def test_protocol_check_applies_issue_18_rule_on_each_measure(tmp_path: Any) -> 
         # a second variant with a cell missing on task b
         *(_cell(task, "moorl-lookahead", 0, [1.0, 1.0], [1.0, 1.0]) for task in ("a", "b")),
         _cell("a", "moorl-lookahead", 1, [1.0, 1.0], [1.0, 1.0]),
+        # a third variant, as good as symmetric sampling on task a, with no cell on task b
+        *(_cell("a", "moorl-critic-meta", seed, [45.0, 65.0 + 10 * seed], [1.0, 1.0]) for seed in range(2)),
     ]
     study = Study(
         "Validation",
         ["b"],
-        ["symmetric", "moorl", variant, "moorl-lookahead"],
+        ["symmetric", "moorl", variant, "moorl-lookahead", "moorl-critic-meta"],
         ["symmetric", "moorl"],
         [0, 1, 2],
         "validation.png",
@@ -155,7 +157,15 @@ def test_protocol_check_applies_issue_18_rule_on_each_measure(tmp_path: Any) -> 
     assert ours.rstrip().endswith("over the 2 tasks: does not meet the rule.")
     assert "- On the average score: below SAC + symmetric sampling by more than one SE on a; +21.5" in ours
     assert "over the 2 tasks: meets the rule." in ours
-    assert report.rstrip().split("## Validation")[1].count("Verdict: not yet, some cells are missing.") == 1
+    # a variant with cells missing: below symmetric sampling on a complete task decides the rule ("on every task"),
+    # otherwise the verdict waits for the cells
+    lookahead = report[report.index("Protocol check for MOORL, meta") : report.index("Protocol check for MOORL, meta-update")]
+    for measure in ("final", "average"):
+        assert (
+            f"- On the {measure} score: below SAC + symmetric sampling by more than one SE on a: does not meet the rule, "
+            "whatever the missing cells (b) show." in lookahead
+        )
+        assert f"- On the {measure} score: not yet, cells are missing on b." in report.split("Protocol check")[-1]
     # a variant that misses seeds is compared on the seeds it has, in the study's table and in the protocol check:
     # its seed 0 (final 1, average 1) against the references' seed 0 (symmetric 20 / 15, the default 10 / 5), not
     # against their means over 3 seeds (30 / 20 and 20 / 10)
