@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+NOT_RECORDED = "not recorded"  # a cell older than a record (versions, machine)
 LABELS = {
     "sac": "SAC (online only)",
     "symmetric": "SAC + symmetric sampling",
@@ -248,19 +249,23 @@ def _tally(cells: Sequence[dict[str, Any]]) -> str:
     cells of several sessions may have run on other installs and machines (issue #18). "not recorded" for cells
     older than a record.
     """
-    records = [{**cell["versions"], "cpu": cell.get("machine", {}).get("cpu")} for cell in cells]
+    records = [{**cell["versions"], "cpu": _cpu(cell)} for cell in cells]
     keys = [*dict.fromkeys(key for cell in cells for key in cell["versions"]), "cpu"]
     parts = []
     for key in keys:
-        counts = Counter(str(record.get(key) or "not recorded") for record in records)
+        counts = Counter(str(record.get(key, NOT_RECORDED)) for record in records)
         values = [value if len(counts) == 1 else f"{value} ({n} of {len(records)})" for value, n in sorted(counts.items())]
         parts.append(f"{key} {' / '.join(values)}")
     return ", ".join(parts)
 
 
+def _cpu(cell: dict[str, Any]) -> str:
+    """The CPU model a cell ran on; "not recorded" for cells older than the record (issue #18)."""
+    return cell.get("machine", {}).get("cpu") or NOT_RECORDED
+
+
 def _cpus(cells: Sequence[dict[str, Any]]) -> str:
-    """The CPU models ``cells`` ran on; "not recorded" for cells older than the record (issue #18)."""
-    return ", ".join(sorted({cell.get("machine", {}).get("cpu") or "not recorded" for cell in cells})) or "none"
+    return ", ".join(sorted({_cpu(cell) for cell in cells})) or "none"
 
 
 def _score_at(cell: dict[str, Any], step: int) -> float | None:
