@@ -405,7 +405,8 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
                     ours, theirs = scores(task, method, paired, measure), scores(task, reference, paired, measure)
                     row.append(_difference(ours, theirs))
                     if len(paired) < len(seeds):
-                        incomplete += [task] if task not in incomplete else []
+                        if task not in incomplete:
+                            incomplete.append(task)
                         continue
                     delta, se = _delta_se(ours, theirs)
                     if reference == baseline and delta < -se:
