@@ -9,6 +9,7 @@ sessions and machines.
 
     python benchmarks/learning.py datasets            # build the tasks' datasets (teachers in ../shared/agents), pinned:
                                                       # the cells' reference scores and medium noise, dataset_pins.json
+    python benchmarks/learning.py datasets --overwrite --only local/hopper/medium-v0   # rebuild one of them
     python benchmarks/learning.py run --jobs 2        # run the missing cells, two processes
     python benchmarks/learning.py run --tasks hopper-medium --methods moorl --seeds 0
     python benchmarks/learning.py report              # table (markdown) and curves (PNG) from the finished cells
@@ -450,7 +451,7 @@ def check_reference_scores(dataset_id: str, ref_min: float | None, ref_max: floa
             f"{dataset_id} has reference scores {ref_min} / {ref_max}, but the grid's cells were scored with "
             f"{pins['ref_min_score']} / {pins['ref_max_score']} ({os.path.basename(DATASET_PINS_FILE)}): its "
             "normalised scores would not be comparable. It was built without the pins (e.g. by build_datasets.sh alone): "
-            "rebuild it with `python benchmarks/learning.py datasets --overwrite`"
+            f"rebuild it with `python benchmarks/learning.py datasets --overwrite --only {dataset_id}`"
         )
 
 
@@ -530,6 +531,14 @@ def command_datasets(args: argparse.Namespace) -> None:
     script = os.path.join(HERE, os.pardir, "scripts", "build_datasets.sh")
     env = {**os.environ, "DATASETS": "hopper halfcheetah walker2d pointmaze mountaincar", "STEPS": str(args.steps)}
     env.update(PINS=DATASET_PINS_FILE, **({"OVERWRITE": "1"} if args.overwrite else {}))
+    if args.only:
+        known = sorted({task.dataset_id for task in TASKS.values()})
+        unknown = [dataset_id for dataset_id in args.only if dataset_id not in known]
+        if unknown:
+            raise SystemExit(
+                f"--only: {', '.join(unknown)} is not a dataset of the grid's tasks; they are: {', '.join(known)}"
+            )
+        env["ONLY"] = " ".join(args.only)
     # The grid's qualities: medium-replay (a training run per environment, hours) is not one of its tasks
     env.setdefault("LEVELS", "random medium expert medium-expert")
     env.setdefault("AGENTS_DIR", os.path.join(HERE, os.pardir, os.pardir, "shared", "agents"))
@@ -568,6 +577,7 @@ def main() -> None:
     datasets = sub.add_parser("datasets", help="build the local datasets")
     datasets.add_argument("--steps", type=int, default=100_000, help="transitions per locomotion dataset")
     datasets.add_argument("--overwrite", action="store_true", help="rebuild the datasets that exist")
+    datasets.add_argument("--only", nargs="+", metavar="ID", help="build these dataset IDs alone, e.g. local/hopper/medium-v0")
     args = parser.parse_args()
     os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(args.store)
     set_results_folder(args.results)

@@ -20,6 +20,8 @@
 #   SEED         collection seed (default 0)
 #   DATASETS     subset to build, among: hopper halfcheetah walker2d pointmaze pendulum mountaincar
 #   LEVELS       locomotion qualities to build, among: random medium expert medium-expert medium-replay (default: all)
+#   ONLY         dataset IDs to build, among those DATASETS and LEVELS select (default: all of them), e.g.
+#                ONLY="local/halfcheetah/medium-v0" OVERWRITE=1 rebuilds that one dataset alone
 #   OVERWRITE    1: rebuild existing datasets
 #   PYTHON       python interpreter (default python)
 #   EXTRA_ARGS   more arguments for every `collect`, e.g. "--no-progress --ref-episodes 20"
@@ -48,6 +50,7 @@ OVERWRITE="${OVERWRITE:-0}"
 PYTHON="${PYTHON:-python}"
 EXTRA_ARGS="${EXTRA_ARGS:-}"
 PINS="${PINS:-}"
+ONLY="${ONLY:-}"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 
 overwrite_args=()
@@ -59,8 +62,14 @@ exists() {
     "$PYTHON" -c "import sys; from sb3_moorl.datasets import dataset_exists; sys.exit(0 if dataset_exists(sys.argv[1]) else 1)" "$1"
 }
 
-# announce ID: say what is built next; fails (skip it) when ID exists and OVERWRITE is not 1
+# selected ID: whether ONLY, when set, names ID
+selected() {
+    [[ -z "$ONLY" || " $ONLY " == *" $1 "* ]]
+}
+
+# announce ID: say what is built next; fails (skip it) when ONLY leaves ID out, or ID exists and OVERWRITE is not 1
 announce() {
+    selected "$1" || return 1
     if [[ "$OVERWRITE" != "1" ]] && exists "$1"; then
         echo "== $1 exists, skipped (OVERWRITE=1 rebuilds it)"
         return 1
@@ -106,8 +115,10 @@ teacher() {
     echo "$path"
 }
 
+# wanted NAME: whether DATASETS names NAME and ONLY, when set, holds one of its IDs (so that its teacher is needed)
 wanted() {
-    [[ " $DATASETS " == *" $1 "* ]]
+    [[ " $DATASETS " == *" $1 "* ]] || return 1
+    [[ -z "$ONLY" || " $ONLY " == *" local/$1/"* ]]
 }
 
 level_wanted() {

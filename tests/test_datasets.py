@@ -397,6 +397,19 @@ def test_build_script_applies_pins(sac_pendulum, tmp_path):
     assert build.returncode != 0 and "JSONDecodeError" in build.stderr
 
 
+@pytest.mark.slow
+def test_build_script_builds_only_the_named_datasets(sac_pendulum, tmp_path):
+    """ONLY names the datasets to build: the others are left as they are, and their teachers are not needed."""
+    script = Path(__file__).resolve().parents[1] / "scripts" / "build_datasets.sh"
+    # no MountainCar teacher in AGENTS_DIR: the build fails if it reaches MountainCar
+    settings = dict(DATASETS="pendulum mountaincar", SMALL_STEPS="200", AGENTS_DIR=os.path.dirname(sac_pendulum))
+    env = {**os.environ, **settings, "PYTHON": sys.executable, "EXTRA_ARGS": "--no-progress --quiet"}
+    subprocess.run(["bash", str(script)], env={**env, "ONLY": "local/pendulum/expert-v0"}, check=True, capture_output=True)
+    assert set(minari.list_local_datasets()) == {"local/pendulum/expert-v0"}
+    build = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True)
+    assert build.returncode != 0 and "sac_MountainCarContinuous.zip not found" in build.stderr
+
+
 @pytest.mark.skipif(not (AGENTS_DIR / "tqc_Hopper.zip").exists(), reason="teacher files not available")
 def test_shared_teacher_loads():
     env = gym.make("Hopper-v5")

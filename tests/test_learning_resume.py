@@ -108,3 +108,18 @@ def test_cell_refuses_a_dataset_scored_otherwise(tiny_task, monkeypatch):
 
 def test_pins_cover_the_grid_datasets():
     assert {task.dataset_id for task in learning.TASKS.values()} == set(learning.DATASET_PINS)
+
+
+def test_datasets_command_rebuilds_the_named_datasets_alone(monkeypatch):
+    """`datasets --only ID` hands the build script those IDs (ONLY), and refuses an ID that no task learns from."""
+    calls = []
+    monkeypatch.setattr(learning.subprocess, "run", lambda command, env, check: calls.append(env))
+    monkeypatch.delenv("ONLY", raising=False)
+    args = dict(steps=1000, overwrite=True)
+    learning.command_datasets(learning.argparse.Namespace(**args, only=["local/hopper/medium-v0"]))
+    assert calls[-1]["ONLY"] == "local/hopper/medium-v0" and calls[-1]["OVERWRITE"] == "1"
+    learning.command_datasets(learning.argparse.Namespace(**args, only=None))
+    assert "ONLY" not in calls[-1]  # every dataset of the grid
+    with pytest.raises(SystemExit, match=r"local/hopper/medium-v1 is not a dataset of the grid's tasks.*medium-v0"):
+        learning.command_datasets(learning.argparse.Namespace(**args, only=["local/hopper/medium-v1"]))
+    assert len(calls) == 2
