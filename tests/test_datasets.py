@@ -398,7 +398,7 @@ def test_build_script_applies_pins(sac_pendulum, tmp_path):
 
 
 @pytest.mark.slow
-def test_build_script_builds_only_the_named_datasets(sac_pendulum, tmp_path):
+def test_build_script_builds_only_the_named_datasets(sac_pendulum):
     """ONLY names the datasets to build: the others are left as they are, and their teachers are not needed."""
     script = Path(__file__).resolve().parents[1] / "scripts" / "build_datasets.sh"
     # no MountainCar teacher in AGENTS_DIR: the build fails if it reaches MountainCar
