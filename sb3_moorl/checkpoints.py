@@ -5,6 +5,9 @@ one readable (issue #18: the learning benchmark's cells; issue #16: medium-repla
 Layout: ``<folder>/step_<N>/`` holds what the run saves (an SB3 model, its replay buffer, ...) and ``state.json``;
 ``<folder>/latest`` names the newest complete checkpoint. It is replaced atomically once that checkpoint is
 written, and the older checkpoints are removed after it.
+
+A replay buffer is pickled with its filled rows only (``CompactReplayBuffer``): SB3 pickles the whole preallocated
+buffer, 294 MiB for a 1M-transition Walker2d buffer however few transitions it holds (2.9 MiB here at 10K).
 """
 
 from __future__ import annotations
@@ -14,6 +17,9 @@ import os
 import shutil
 from collections.abc import Callable
 from typing import Any
+
+import numpy as np
+from stable_baselines3.common.buffers import ReplayBuffer
 
 LATEST = "latest"
 STATE = "state.json"
@@ -61,3 +67,70 @@ def write_checkpoint(folder: str, num_timesteps: int, save: Callable[[str], None
         if other.startswith("step_") and other != name:
             shutil.rmtree(os.path.join(folder, other), ignore_errors=True)
     return path
+
+
+class CompactReplayBuffer:
+    """
+    Pickles a replay buffer without its unfilled rows; unpickling gives back the buffer itself, every array at its
+    full size, so that SB3's ``load_replay_buffer`` (or ``pickle.load``) reads the file as one of SB3's own.
+
+    The rows cut are those from ``pos + 1`` on (``optimize_memory_usage`` writes row ``pos``, the last next
+    observation) of every numeric array whose first axis is the buffer's (``observations``, ``actions``, ...,
+    ``HerReplayBuffer``'s ``ep_start``...), and only where they are all zeros: unwritten, as SB3 allocates them.
+    Any other array (``HerReplayBuffer``'s ``infos``, of empty dicts) is pickled whole.
+
+    :param buffer: The replay buffer to pickle
+    """
+
+    def __init__(self, buffer: ReplayBuffer) -> None:
+        self.buffer = buffer
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        buffer = self.buffer
+        size = buffer.buffer_size
+        n_rows = size if buffer.full else min(buffer.pos + 1, size)  # a full buffer is pickled whole
+        state = dict(buffer.__getstate__())  # type: ignore[call-overload]  # HerReplayBuffer leaves out its env
+
+        def can_cut(value: Any) -> bool:
+            is_rows = isinstance(value, np.ndarray) and value.ndim > 0 and value.shape[0] == size
+            return is_rows and n_rows < size and value.dtype != object and not value[n_rows:].any()
+
+        cut: list[tuple[str, str | None]] = []
+        for name, value in list(state.items()):
+            if can_cut(value):
+                state[name] = value[:n_rows]
+                cut.append((name, None))
+            elif isinstance(value, dict):  # DictReplayBuffer's observations
+                keys = [key for key, item in value.items() if can_cut(item)]
+                state[name] = {key: item[:n_rows] if key in keys else item for key, item in value.items()}
+                cut.extend((name, key) for key in keys)
+        return restore_replay_buffer, (type(buffer), state, size, cut)
+
+
+def restore_replay_buffer(
+    buffer_class: type[ReplayBuffer], state: dict[str, Any], buffer_size: int, cut: list[tuple[str, str | None]]
+) -> ReplayBuffer:
+    """
+    Rebuild a replay buffer pickled by ``CompactReplayBuffer``: the cut arrays get their unfilled rows back, as zeros.
+
+    :param buffer_class: The buffer's class
+    :param state: Its pickled state, with the cut arrays holding their filled rows only
+    :param buffer_size: The buffer's capacity
+    :param cut: The cut arrays, as ``(attribute, key)``; ``key`` is None for an array, a key for a dict of arrays
+    :return: The replay buffer
+    """
+    state = {name: dict(value) if isinstance(value, dict) else value for name, value in state.items()}
+    for name, key in cut:
+        rows = state[name] if key is None else state[name][key]
+        full = np.zeros((buffer_size, *rows.shape[1:]), dtype=rows.dtype)
+        full[: len(rows)] = rows
+        if key is None:
+            state[name] = full
+        else:
+            state[name][key] = full
+    buffer = buffer_class.__new__(buffer_class)
+    if hasattr(buffer, "__setstate__"):
+        buffer.__setstate__(state)
+    else:
+        buffer.__dict__.update(state)
+    return buffer

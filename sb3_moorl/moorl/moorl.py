@@ -12,11 +12,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.save_util import save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, get_parameters_by_name, update_learning_rate
 from stable_baselines3.sac.policies import Actor
 from torch.nn import functional as F
 
+from sb3_moorl.checkpoints import CompactReplayBuffer
 from sb3_moorl.moorl.policies import CnnPolicy, MlpPolicy, MOORLPolicy, MultiInputPolicy, fast_optimizer_kwargs
 from sb3_moorl.moorl.updates import (
     copy_parameters,
@@ -768,6 +770,17 @@ class MOORL(OffPolicyAlgorithm):
             self._in_learn = False
 
     # ------------------------------------------------------------ save / load
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """
+        Save the online replay buffer as a pickle file, its filled rows only: SB3 pickles the whole preallocated
+        buffer (294 MiB for a 1M-transition Walker2d buffer, whatever it holds). ``load_replay_buffer`` (SB3's, in MOORL
+        or any other algorithm) reads it back at full size.
+
+        :param path: Path to the file where the replay buffer should be saved (created if necessary)
+        """
+        assert self.replay_buffer is not None, "The replay buffer is not defined"
+        save_to_pkl(path, CompactReplayBuffer(self.replay_buffer), self.verbose)
 
     @classmethod
     def load(  # type: ignore[override]

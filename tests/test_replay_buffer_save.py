@@ -1,0 +1,100 @@
+"""MOORL saves its replay buffer's filled rows only, and every loader reads it back as SB3 saved it (issue #18)."""
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import gymnasium_robotics
+import numpy as np
+import pytest
+from conftest import GoalEnv
+from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
+
+from sb3_moorl import MOORL
+
+gym.register_envs(gymnasium_robotics)
+
+# No gradient step: the tests look at what rollout collection stored
+COLLECT = dict(batch_size=16, learning_starts=10**6, buffer_size=5000, policy_kwargs=dict(net_arch=[16]), seed=0)
+
+
+def _assert_same_buffer(loaded: ReplayBuffer, saved: ReplayBuffer) -> None:
+    assert type(loaded) is type(saved)
+    assert loaded.__dict__.keys() - {"env"} == saved.__dict__.keys() - {"env"}
+    for name, value in saved.__dict__.items():
+        if name == "env":
+            continue
+        other = loaded.__dict__[name]
+        if isinstance(value, dict) and value and isinstance(next(iter(value.values())), np.ndarray):
+            assert value.keys() == other.keys(), name
+            for key in value:
+                assert other[key].dtype == value[key].dtype and np.array_equal(other[key], value[key]), (name, key)
+        elif isinstance(value, np.ndarray):
+            assert other.dtype == value.dtype and np.array_equal(other, value), name
+        else:
+            assert other == value, name
+
+
+def _pointmaze_her() -> tuple[str, Any, dict[str, Any]]:
+    options = dict(replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=dict(n_sampled_goal=2))
+    return "MultiInputPolicy", gym.make("PointMaze_UMaze-v3", max_episode_steps=30), options
+
+
+BUFFERS = {
+    "replay": lambda: ("MlpPolicy", "Pendulum-v1", {}),
+    "two_envs": lambda: ("MlpPolicy", "Pendulum-v1", {"n_envs": 2}),
+    "optimize_memory_usage": lambda: (
+        "MlpPolicy",
+        "Pendulum-v1",
+        {"optimize_memory_usage": True, "replay_buffer_kwargs": {"handle_timeout_termination": False}},
+    ),
+    "n_step": lambda: ("MlpPolicy", "Pendulum-v1", {"n_steps": 3}),
+    "dict": lambda: ("MultiInputPolicy", GoalEnv(), {}),
+    "her": _pointmaze_her,
+}
+BUFFER_CLASSES = {"n_step": NStepReplayBuffer, "dict": DictReplayBuffer, "her": HerReplayBuffer}
+
+
+@pytest.mark.parametrize("kind", list(BUFFERS))
+def test_replay_buffer_saved_compact_and_read_back_whole(kind, tmp_path):
+    policy, env, options = BUFFERS[kind]()
+    n_envs = options.pop("n_envs", 1)
+    if n_envs > 1:
+        from stable_baselines3.common.env_util import make_vec_env
+
+        env = make_vec_env(env, n_envs=n_envs, seed=0)
+    model = MOORL(policy, env, **{**COLLECT, **options})
+    model.learn(250)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, BUFFER_CLASSES.get(kind, ReplayBuffer)) and not buffer.full and buffer.pos > 0
+    model.save_replay_buffer(tmp_path / "compact.pkl")
+    save_to_pkl(tmp_path / "sb3.pkl", buffer)  # what SB3's OffPolicyAlgorithm.save_replay_buffer writes
+    # 250 steps of a 5000-row buffer: a small fraction of the whole
+    assert os.path.getsize(tmp_path / "compact.pkl") < 0.2 * os.path.getsize(tmp_path / "sb3.pkl")
+
+    # pickle.load gives back the buffer itself at full size (rows past pos are zeros as SB3 allocates them)
+    _assert_same_buffer(load_from_pkl(tmp_path / "compact.pkl"), buffer)
+    # MOORL and SB3's own algorithms load it as one of SB3's files, and go on storing transitions
+    model.save(tmp_path / "model.zip")
+    loaded = MOORL.load(tmp_path / "model.zip", env=model.get_env())
+    loaded.load_replay_buffer(tmp_path / "compact.pkl")
+    if kind != "her":  # HerReplayBuffer.load truncates the unfinished episode, as for SB3's files
+        _assert_same_buffer(loaded.replay_buffer, buffer)  # type: ignore[arg-type]
+    loaded.learn(30, reset_num_timesteps=False)
+    assert loaded.replay_buffer.pos == buffer.pos + 30 // n_envs  # type: ignore[union-attr]
+    if kind in ("replay", "dict"):
+        sac = SAC(policy, model.get_env(), buffer_size=5000, learning_starts=10**6)
+        sac.load_replay_buffer(tmp_path / "compact.pkl")
+        _assert_same_buffer(sac.replay_buffer, buffer)  # type: ignore[arg-type]
+
+
+def test_full_replay_buffer_saved_as_sb3_saves_it(tmp_path):
+    model = MOORL("MlpPolicy", "Pendulum-v1", **{**COLLECT, "buffer_size": 100})
+    model.learn(130)
+    assert model.replay_buffer is not None and model.replay_buffer.full
+    model.save_replay_buffer(tmp_path / "compact.pkl")
+    save_to_pkl(tmp_path / "sb3.pkl", model.replay_buffer)
+    assert abs(os.path.getsize(tmp_path / "compact.pkl") - os.path.getsize(tmp_path / "sb3.pkl")) < 1000
+    _assert_same_buffer(load_from_pkl(tmp_path / "compact.pkl"), model.replay_buffer)
