@@ -16,6 +16,7 @@ from conftest import rollout_episodes, write_episodes
 from minari.data_collector import EpisodeBuffer
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
+from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_moorl import MOORL
@@ -191,8 +192,13 @@ def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_
     first = run_train([*common, "-n", "100", *params, "--save-replay-buffer"])
     assert first is not None
     saved = os.path.join(first.save_path, f"{first.env_name}.zip")
-    second = run_train([*common, "-n", "100", *params, "-i", saved])
+    second = run_train([*common, "-n", "100", *params, "-i", saved, "--save-replay-buffer"])
     assert second is not None and second.save_path != first.save_path
+    # RL Zoo read the first run's buffer (saved compact, its filled rows only) and went on filling it
+    first_buffer = load_from_pkl(os.path.join(first.save_path, "replay_buffer.pkl"))
+    second_buffer = load_from_pkl(os.path.join(second.save_path, "replay_buffer.pkl"))
+    assert first_buffer.pos == 100 and second_buffer.pos == 200
+    assert np.array_equal(second_buffer.observations[:100], first_buffer.observations[:100])
     model = MOORL.load(os.path.join(second.save_path, f"{second.env_name}.zip"))
     # 100 more steps after the first 100 (RL Zoo alone would restart at 0), the meta step at 1 - 200 / 300
     assert model.num_timesteps == 200 and model.meta_step_horizon == 300
