@@ -89,7 +89,8 @@ class CompactReplayBuffer:
         buffer = self.buffer
         size = buffer.buffer_size
         n_rows = size if buffer.full else min(buffer.pos + 1, size)  # a full buffer is pickled whole
-        state = dict(buffer.__getstate__())  # type: ignore[call-overload]  # HerReplayBuffer leaves out its env
+        getstate = getattr(buffer, "__getstate__", None)  # HerReplayBuffer's leaves out its env; object's is 3.11+
+        state: dict[str, Any] = dict(getstate() if getstate is not None else vars(buffer))
 
         def can_cut(value: Any) -> bool:
             is_rows = isinstance(value, np.ndarray) and value.ndim > 0 and value.shape[0] == size
