@@ -98,3 +98,38 @@ def test_full_replay_buffer_saved_as_sb3_saves_it(tmp_path):
     save_to_pkl(tmp_path / "sb3.pkl", model.replay_buffer)
     assert abs(os.path.getsize(tmp_path / "compact.pkl") - os.path.getsize(tmp_path / "sb3.pkl")) < 1000
     _assert_same_buffer(load_from_pkl(tmp_path / "compact.pkl"), model.replay_buffer)
+
+
+def test_unreadable_replay_buffer_file_refused(tmp_path):
+    model = MOORL("MlpPolicy", "Pendulum-v1", **COLLECT)
+    model.learn(60)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    own_buffer = model.replay_buffer
+    (tmp_path / "garbage.pkl").write_bytes(b"this is not a pickle")
+    (tmp_path / "truncated.pkl").write_bytes((tmp_path / "buffer.pkl").read_bytes()[:1000])
+    for name in ("garbage.pkl", "truncated.pkl"):
+        message = rf"{name} cannot be read .*truncated or not a pickle\. Load a complete file written by save_replay_buffer"
+        with pytest.raises(ValueError, match=message):
+            model.load_replay_buffer(tmp_path / name)
+        assert model.replay_buffer is own_buffer
+
+
+@pytest.mark.parametrize(
+    "other, message",
+    [
+        ("MountainCarContinuous-v0", r"observation space Box\(.*\(3,\).* where the model has Box\(.*\(2,\)"),
+        ("two_pendulums", r"number of environments 2 where the model has 1"),
+    ],
+)
+def test_replay_buffer_of_another_environment_refused(other, message, tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = make_vec_env("Pendulum-v1", n_envs=2) if other == "two_pendulums" else "Pendulum-v1"
+    filled = MOORL("MlpPolicy", env, **COLLECT)
+    filled.learn(60)
+    filled.save_replay_buffer(tmp_path / "buffer.pkl")
+    model = MOORL("MlpPolicy", "Pendulum-v1" if other == "two_pendulums" else other, **COLLECT)
+    own_buffer = model.replay_buffer
+    with pytest.raises(ValueError, match=rf"buffer\.pkl was filled by another environment: its {message}.*Load it into"):
+        model.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert model.replay_buffer is own_buffer

@@ -1,5 +1,6 @@
 import io
 import pathlib
+import pickle
 import warnings
 from typing import Any, ClassVar, Literal, TypeVar
 
@@ -781,6 +782,41 @@ class MOORL(OffPolicyAlgorithm):
         """
         assert self.replay_buffer is not None, "The replay buffer is not defined"
         save_to_pkl(path, CompactReplayBuffer(self.replay_buffer), self.verbose)
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
+        """
+        Load a replay buffer from a pickle file (see ``OffPolicyAlgorithm.load_replay_buffer``), refusing one that
+        cannot be read or was filled by another environment: SB3 would store the next transitions in it, broadcast
+        to its shapes, or fail at the first batch. On a refusal the model keeps its own buffer.
+
+        :param path: Path to the pickled replay buffer
+        :param truncate_last_traj: With ``HerReplayBuffer``, whether the last episode of the buffer is taken as
+            finished (see SB3)
+        """
+        own_buffer = self.replay_buffer
+        try:
+            super().load_replay_buffer(path, truncate_last_traj)
+        except (pickle.UnpicklingError, EOFError) as error:
+            raise ValueError(
+                f"The replay buffer file {path} cannot be read ({type(error).__name__}: {error}): it is truncated or "
+                "not a pickle. Load a complete file written by save_replay_buffer()."
+            ) from error
+        assert self.replay_buffer is not None
+        mismatches = [
+            f"{what} {found} where the model has {expected}"
+            for what, found, expected in (
+                ("observation space", self.replay_buffer.observation_space, self.observation_space),
+                ("action space", self.replay_buffer.action_space, self.action_space),
+                ("number of environments", self.replay_buffer.n_envs, self.n_envs),
+            )
+            if found != expected
+        ]
+        if mismatches:
+            self.replay_buffer = own_buffer
+            raise ValueError(
+                f"The replay buffer in {path} was filled by another environment: its {'; its '.join(mismatches)}. "
+                "Load it into a model of the environment (and number of environments) that filled it."
+            )
 
     @classmethod
     def load(  # type: ignore[override]
