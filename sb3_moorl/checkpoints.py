@@ -72,7 +72,8 @@ def write_checkpoint(folder: str, num_timesteps: int, save: Callable[[str], None
 class CompactReplayBuffer:
     """
     Pickles a replay buffer without its unfilled rows; unpickling gives back the buffer itself, every array at its
-    full size, so that SB3's ``load_replay_buffer`` (or ``pickle.load``) reads the file as one of SB3's own.
+    full size, so that SB3's ``load_replay_buffer`` (or ``pickle.load``) reads the file as one of SB3's own, wherever
+    sb3_moorl can be imported (unpickling calls ``restore_replay_buffer``).
 
     The rows cut are those from ``pos + 1`` on (``optimize_memory_usage`` writes row ``pos``, the last next
     observation) of every numeric array whose first axis is the buffer's (``observations``, ``actions``, ...,
