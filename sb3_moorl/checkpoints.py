@@ -95,7 +95,7 @@ class CompactReplayBuffer:
 
         def can_cut(value: Any) -> bool:
             is_rows = isinstance(value, np.ndarray) and value.ndim > 0 and value.shape[0] == size
-            return is_rows and n_rows < size and value.dtype != object and not value[n_rows:].any()
+            return is_rows and n_rows < size and not value.dtype.hasobject and not value[n_rows:].any()
 
         cut: list[tuple[str, str | None]] = []
         for name, value in list(state.items()):
@@ -114,6 +114,7 @@ def restore_replay_buffer(
 ) -> ReplayBuffer:
     """
     Rebuild a replay buffer pickled by ``CompactReplayBuffer``: the cut arrays get their unfilled rows back, as zeros.
+    Saved files name this function: it must stay importable as ``sb3_moorl.checkpoints.restore_replay_buffer``.
 
     :param buffer_class: The buffer's class
     :param state: Its pickled state, with the cut arrays holding their filled rows only

@@ -100,6 +100,18 @@ def test_full_replay_buffer_saved_as_sb3_saves_it(tmp_path):
     _assert_same_buffer(load_from_pkl(tmp_path / "compact.pkl"), model.replay_buffer)
 
 
+def test_rows_written_before_a_reset_are_kept(tmp_path):
+    """Only rows that are all zeros are cut: after reset() the rows past pos still hold the old transitions."""
+    model = MOORL("MlpPolicy", "Pendulum-v1", **COLLECT)
+    model.learn(250)
+    assert model.replay_buffer is not None
+    model.replay_buffer.reset()
+    model.learn(30, reset_num_timesteps=False)
+    assert model.replay_buffer.pos == 30 and model.replay_buffer.observations[200].any()
+    model.save_replay_buffer(tmp_path / "compact.pkl")
+    _assert_same_buffer(load_from_pkl(tmp_path / "compact.pkl"), model.replay_buffer)
+
+
 def test_unreadable_replay_buffer_file_refused(tmp_path):
     model = MOORL("MlpPolicy", "Pendulum-v1", **COLLECT)
     model.learn(60)
@@ -112,6 +124,11 @@ def test_unreadable_replay_buffer_file_refused(tmp_path):
         with pytest.raises(ValueError, match=message):
             model.load_replay_buffer(tmp_path / name)
         assert model.replay_buffer is own_buffer
+    # SB3's own check, after it has set the buffer: the model keeps its own one all the same
+    save_to_pkl(tmp_path / "not_a_buffer.pkl", {"observations": []})
+    with pytest.raises(AssertionError, match="must inherit from ReplayBuffer"):
+        model.load_replay_buffer(tmp_path / "not_a_buffer.pkl")
+    assert model.replay_buffer is own_buffer
 
 
 @pytest.mark.parametrize(
@@ -119,6 +136,7 @@ def test_unreadable_replay_buffer_file_refused(tmp_path):
     [
         ("MountainCarContinuous-v0", r"observation space Box\(.*\(3,\).* where the model has Box\(.*\(2,\)"),
         ("two_pendulums", r"number of environments 2 where the model has 1"),
+        ("n_step", r"n-step returns \(n_steps, gamma\) \(1, 0\.99\) where the model has \(3, 0\.99\)"),
     ],
 )
 def test_replay_buffer_of_another_environment_refused(other, message, tmp_path):
@@ -128,8 +146,11 @@ def test_replay_buffer_of_another_environment_refused(other, message, tmp_path):
     filled = MOORL("MlpPolicy", env, **COLLECT)
     filled.learn(60)
     filled.save_replay_buffer(tmp_path / "buffer.pkl")
-    model = MOORL("MlpPolicy", "Pendulum-v1" if other == "two_pendulums" else other, **COLLECT)
+    if other == "n_step":
+        model = MOORL("MlpPolicy", "Pendulum-v1", n_steps=3, **COLLECT)
+    else:
+        model = MOORL("MlpPolicy", "Pendulum-v1" if other == "two_pendulums" else other, **COLLECT)
     own_buffer = model.replay_buffer
-    with pytest.raises(ValueError, match=rf"buffer\.pkl was filled by another environment: its {message}.*Load it into"):
+    with pytest.raises(ValueError, match=rf"buffer\.pkl was filled by another environment or model: its {message}.*\. Load"):
         model.load_replay_buffer(tmp_path / "buffer.pkl")
     assert model.replay_buffer is own_buffer

@@ -786,21 +786,25 @@ class MOORL(OffPolicyAlgorithm):
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         """
         Load a replay buffer from a pickle file (see ``OffPolicyAlgorithm.load_replay_buffer``), refusing one that
-        cannot be read or was filled by another environment: SB3 would store the next transitions in it, broadcast
-        to its shapes, or fail at the first batch. On a refusal the model keeps its own buffer.
+        cannot be read or was filled by another environment or model (observation or action space, number of
+        environments, n-step returns): SB3 would store the next transitions in it, broadcast to its shapes, fail at
+        the first batch, or change the returns. On any error the model keeps its own buffer.
 
         :param path: Path to the pickled replay buffer
-        :param truncate_last_traj: With ``HerReplayBuffer``, whether the last episode of the buffer is taken as
-            finished (see SB3)
+        :param truncate_last_traj: With ``HerReplayBuffer``, whether the last episode in the buffer is taken as
+            finished (it is then truncated), rather than continued by the next steps
         """
-        own_buffer = self.replay_buffer
+        own_buffer, own_n_step = self.replay_buffer, self._n_step_settings()
         try:
             super().load_replay_buffer(path, truncate_last_traj)
-        except (pickle.UnpicklingError, EOFError) as error:
-            raise ValueError(
-                f"The replay buffer file {path} cannot be read ({type(error).__name__}: {error}): it is truncated or "
-                "not a pickle. Load a complete file written by save_replay_buffer()."
-            ) from error
+        except BaseException as error:
+            self.replay_buffer = own_buffer  # SB3 sets the buffer before its own checks
+            if isinstance(error, (pickle.UnpicklingError, EOFError)):
+                raise ValueError(
+                    f"The replay buffer file {path} cannot be read ({type(error).__name__}: {error}): it is truncated "
+                    "or not a pickle. Load a complete file written by save_replay_buffer()."
+                ) from error
+            raise
         assert self.replay_buffer is not None
         mismatches = [
             f"{what} {found} where the model has {expected}"
@@ -808,14 +812,17 @@ class MOORL(OffPolicyAlgorithm):
                 ("observation space", self.replay_buffer.observation_space, self.observation_space),
                 ("action space", self.replay_buffer.action_space, self.action_space),
                 ("number of environments", self.replay_buffer.n_envs, self.n_envs),
+                # the offline returns follow the online buffer's (issue #15)
+                ("n-step returns (n_steps, gamma)", self._n_step_settings(), own_n_step),
             )
             if found != expected
         ]
         if mismatches:
             self.replay_buffer = own_buffer
             raise ValueError(
-                f"The replay buffer in {path} was filled by another environment: its {'; its '.join(mismatches)}. "
-                "Load it into a model of the environment (and number of environments) that filled it."
+                f"The replay buffer in {path} was filled by another environment or model: its "
+                f"{'; its '.join(mismatches)}. Load it into a model of the environment (number of environments, "
+                "n_steps) that filled it."
             )
 
     @classmethod
