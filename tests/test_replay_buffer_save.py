@@ -10,6 +10,7 @@ import pytest
 from conftest import GoalEnv
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 from sb3_moorl import MOORL
@@ -62,8 +63,6 @@ def test_replay_buffer_saved_compact_and_read_back_whole(kind, tmp_path):
     policy, env, options = BUFFERS[kind]()
     n_envs = options.pop("n_envs", 1)
     if n_envs > 1:
-        from stable_baselines3.common.env_util import make_vec_env
-
         env = make_vec_env(env, n_envs=n_envs, seed=0)
     model = MOORL(policy, env, **{**COLLECT, **options})
     model.learn(250)
@@ -140,8 +139,6 @@ def test_unreadable_replay_buffer_file_refused(tmp_path):
     ],
 )
 def test_replay_buffer_of_another_environment_refused(other, message, tmp_path):
-    from stable_baselines3.common.env_util import make_vec_env
-
     env = make_vec_env("Pendulum-v1", n_envs=2) if other == "two_pendulums" else "Pendulum-v1"
     filled = MOORL("MlpPolicy", env, **COLLECT)
     filled.learn(60)
