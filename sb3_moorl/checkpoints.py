@@ -89,7 +89,7 @@ class CompactReplayBuffer:
     def __reduce__(self) -> tuple[Any, ...]:
         buffer = self.buffer
         size = buffer.buffer_size
-        n_rows = size if buffer.full else min(buffer.pos + 1, size)  # a full buffer is pickled whole
+        n_rows = size if buffer.full else buffer.pos + 1  # a full buffer is pickled whole
         getstate = getattr(buffer, "__getstate__", None)  # HerReplayBuffer's leaves out its env; object's is 3.11+
         state: dict[str, Any] = dict(getstate() if getstate is not None else vars(buffer))
 
@@ -102,10 +102,9 @@ class CompactReplayBuffer:
             if can_cut(value):
                 state[name] = value[:n_rows]
                 cut.append((name, None))
-            elif isinstance(value, dict):  # DictReplayBuffer's observations
-                keys = [key for key, item in value.items() if can_cut(item)]
+            elif isinstance(value, dict) and (keys := [key for key, item in value.items() if can_cut(item)]):
                 state[name] = {key: item[:n_rows] if key in keys else item for key, item in value.items()}
-                cut.extend((name, key) for key in keys)
+                cut.extend((name, key) for key in keys)  # DictReplayBuffer's observations
         return restore_replay_buffer, (type(buffer), state, size, cut)
 
 
@@ -122,8 +121,7 @@ def restore_replay_buffer(
     :param cut: The cut arrays, as ``(attribute, key)``; ``key`` is None for an array, a key for a dict of arrays
     :return: The replay buffer
     """
-    state = {name: dict(value) if isinstance(value, dict) else value for name, value in state.items()}
-    for name, key in cut:
+    for name, key in cut:  # the state is the unpickled copy: filled in place
         rows = state[name] if key is None else state[name][key]
         full = np.zeros((buffer_size, *rows.shape[1:]), dtype=rows.dtype)
         full[: len(rows)] = rows

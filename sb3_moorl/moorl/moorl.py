@@ -797,6 +797,24 @@ class MOORL(OffPolicyAlgorithm):
         own_buffer, own_n_step = self.replay_buffer, self._n_step_settings()
         try:
             super().load_replay_buffer(path, truncate_last_traj)
+            assert self.replay_buffer is not None
+            mismatches = [
+                f"{what} {found} where the model has {expected}"
+                for what, found, expected in (
+                    ("observation space", self.replay_buffer.observation_space, self.observation_space),
+                    ("action space", self.replay_buffer.action_space, self.action_space),
+                    ("number of environments", self.replay_buffer.n_envs, self.n_envs),
+                    # the offline returns follow the online buffer's (issue #15)
+                    ("n-step returns (n_steps, gamma)", self._n_step_settings(), own_n_step),
+                )
+                if found != expected
+            ]
+            if mismatches:
+                raise ValueError(
+                    f"The replay buffer in {path} was filled by another environment or model: its "
+                    f"{'; its '.join(mismatches)}. Load it into a model of the environment (number of environments, "
+                    "n_steps) that filled it."
+                )
         except BaseException as error:
             self.replay_buffer = own_buffer  # SB3 sets the buffer before its own checks
             if isinstance(error, (pickle.UnpicklingError, EOFError)):
@@ -805,25 +823,6 @@ class MOORL(OffPolicyAlgorithm):
                     "or not a pickle. Load a complete file written by save_replay_buffer()."
                 ) from error
             raise
-        assert self.replay_buffer is not None
-        mismatches = [
-            f"{what} {found} where the model has {expected}"
-            for what, found, expected in (
-                ("observation space", self.replay_buffer.observation_space, self.observation_space),
-                ("action space", self.replay_buffer.action_space, self.action_space),
-                ("number of environments", self.replay_buffer.n_envs, self.n_envs),
-                # the offline returns follow the online buffer's (issue #15)
-                ("n-step returns (n_steps, gamma)", self._n_step_settings(), own_n_step),
-            )
-            if found != expected
-        ]
-        if mismatches:
-            self.replay_buffer = own_buffer
-            raise ValueError(
-                f"The replay buffer in {path} was filled by another environment or model: its "
-                f"{'; its '.join(mismatches)}. Load it into a model of the environment (number of environments, "
-                "n_steps) that filled it."
-            )
 
     @classmethod
     def load(  # type: ignore[override]
