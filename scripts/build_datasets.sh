@@ -30,10 +30,11 @@
 #                (benchmarks/dataset_pins.json), since both come out differently on another CPU (docs/datasets.md)
 #
 # Runtime on one CPU core (torch with 1 thread): about 4 min in all with STEPS=MAZE_STEPS=10000 and
-# SMALL_STEPS=2000 (measured, without medium-replay); at the defaults, about 3 min per locomotion environment,
-# 15-20 min in all, plus medium-replay: a training run per environment (MOORL, meta_update=False) until it reaches
-# the medium level, measured at 74 min for Hopper, 29 min for HalfCheetah and 99 min for Walker2d (docs/datasets.md;
-# each dataset's time is printed and stored in its metadata).
+# SMALL_STEPS=2000 (measured, without medium-replay); at the defaults, 515 s for the 16 datasets of
+# `benchmarks/learning.py datasets` (measured: benchmarks/results/datasets.md), plus medium-replay: a training
+# run per environment (MOORL, meta_update=False) until it reaches the medium level, measured at 74 min for
+# Hopper, 29 min for HalfCheetah and 99 min for Walker2d (docs/datasets.md; each dataset's time is printed and
+# stored in its metadata).
 set -euo pipefail
 
 AGENTS_DIR="${AGENTS_DIR:-../shared/agents}"

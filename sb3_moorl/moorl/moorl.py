@@ -78,7 +78,7 @@ class MOORL(OffPolicyAlgorithm):
       literal form, the pseudo-gradient fed to Adam, is
       ``meta_optimizer_class=th.optim.Adam, meta_learning_rate=LinearSchedule(3e-4, 0, 1)``: Adam normalises the
       pseudo-gradient, so its learning rate rather than K sets how far the meta weights move, and at 3e-4 they move
-      about K times slower than plain SAC's (measured in issue #2: -1260 vs -121 return on Pendulum at 2K steps).
+      about K times slower than plain SAC's (docs/moorl.md, Notes: -1191 vs -100 return on Pendulum at 2K steps).
     - The inner Adam optimizers keep their moments from one meta-iteration to the next; only the weights are reset
       to the meta weights. Reptile's reference code keeps them too, but with ``beta1=0``, so that no first moment
       crosses a reset; SB3's default ``betas=(0.9, 0.999)`` carries momentum from earlier iterations (often the
