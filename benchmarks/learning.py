@@ -84,8 +84,8 @@ TASKS: dict[str, Task] = {
 }
 # The 30K grid's tasks; the longer budgets below reuse their datasets (issue #18)
 MAIN_TASKS = tuple(TASKS)
-# Longer budgets (issue #18): about 2 h 20 min per 100K cell with two side by side (measured), so these cells checkpoint
-# every 10K steps and resume (``run_cell``); each names the 30K task it lengthens
+# Longer budgets (issue #18): 2 h to 2 h 20 min per 100K cell with two side by side (measured; 300K: about 7 h), so
+# these cells checkpoint every 10K steps and resume (``run_cell``); each names the 30K task it lengthens
 LONG_TASKS = {"halfcheetah-medium-100k": "halfcheetah-medium", "walker2d-medium-100k": "walker2d-medium"}
 LONGEST_TASK = {"halfcheetah-medium-300k": "halfcheetah-medium"}  # one pair, seed 0, if time is left
 TASKS.update(
