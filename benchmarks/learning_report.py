@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 NOT_RECORDED = "not recorded"  # a cell older than a record (versions, machine)
+LAST_EVALUATIONS = 10  # the steadiness table's window: 55K-100K of a 100K run evaluated every 5K (issue #18)
 LABELS = {
     "sac": "SAC (online only)",
     "symmetric": "SAC + symmetric sampling",
@@ -349,23 +350,73 @@ def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]
         ]
         for task in study.tasks:
             base = study.based_on[task]
+            paired = _common_seeds(study, by_key, task, method, reference)
+            base_paired = _common_seeds(study, by_key, base, method, reference)
 
-            def at_30k(name: str, task: str = task) -> list[float]:
-                values = [_score_at(cell, 30_000) for cell in _study_cells(study, by_key, task, name)]
+            def at_30k(name: str, task: str = task, paired: Sequence[int] = paired) -> list[float]:
+                values = [_score_at(cell, 30_000) for cell in _study_cells(study, by_key, task, name, paired)]
                 return [value for value in values if value is not None]
 
-            def base_finals(name: str, base: str = base) -> list[float]:
-                return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, base, name)]
+            def base_finals(name: str, base: str = base, paired: Sequence[int] = base_paired) -> list[float]:
+                return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, base, name, paired)]
 
             row = [
                 _difference(base_finals(method), base_finals(reference)),
                 _difference(at_30k(method), at_30k(reference)),
-                _difference(finals(task, method), finals(task, reference)),
-                _difference(averages(task, method), averages(task, reference)),
+                _difference(finals(task, method, paired), finals(task, reference, paired)),
+                _difference(averages(task, method, paired), averages(task, reference, paired)),
             ]
             lines.append(f"| {task} | " + " | ".join(row) + " |")
+        lines += _steadiness_lines(study, by_key, method, reference)
     if study.protocol:
         lines += _protocol_lines(study, by_key)
+    return lines
+
+
+def _steadiness_lines(
+    study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]], method: str, reference: str
+) -> list[str]:
+    """
+    What the paper claims for the meta step, at a longer budget (issue #18): steadier learning and stable Q values.
+    Per run: the lowest and the mean score over its last ``LAST_EVALUATIONS`` evaluations, Q on dataset transitions
+    at 30K and at the end, and (paired by seed) at how many evaluations ``method`` scores above ``reference``.
+    """
+    n_seeds = len(study.seeds)
+    lines = [
+        "",
+        f"Steadiness: each run's lowest and mean score over its last {LAST_EVALUATIONS} evaluations (mean ± SE over "
+        f"seeds); Q on dataset transitions at 30K and at the end; and, seed by seed, at how many evaluations "
+        f"{LABELS[method]} scores above {LABELS[reference]}.",
+        "",
+        f"| task | method | lowest of the last {LAST_EVALUATIONS} | mean of the last {LAST_EVALUATIONS} | Q at 30K "
+        f"| final Q | evaluations ahead (seed: count) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for task in study.tasks:
+        for name in (method, reference):
+            group = _study_cells(study, by_key, task, name)
+            tails = [cell["normalized_score"][-LAST_EVALUATIONS:] for cell in group]
+            q_30k = [cell["q_value"][cell["timesteps"].index(30_000)] for cell in group if 30_000 in cell["timesteps"]]
+            ahead = "—"
+            if name == method:
+                counts = []
+                for seed in _common_seeds(study, by_key, task, method, reference):
+                    (ours,), (theirs,) = (_study_cells(study, by_key, task, side, [seed]) for side in (method, reference))
+                    theirs_at = dict(zip(theirs["timesteps"], theirs["normalized_score"], strict=True))
+                    steps = [step for step in ours["timesteps"] if step in theirs_at]
+                    ours_at = dict(zip(ours["timesteps"], ours["normalized_score"], strict=True))
+                    counts.append(f"{seed}: {sum(ours_at[step] > theirs_at[step] for step in steps)}/{len(steps)}")
+                ahead = ", ".join(counts) or "missing"
+            row = [
+                task,
+                LABELS.get(name, name),
+                _format([min(tail) for tail in tails], n_seeds),
+                _format([float(np.mean(tail)) for tail in tails], n_seeds),
+                _format(q_30k, n_seeds),
+                _format([cell["q_value"][-1] for cell in group if cell["q_value"]], n_seeds),
+                ahead,
+            ]
+            lines.append("| " + " | ".join(row) + " |")
     return lines
 
 
