@@ -192,7 +192,9 @@ def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_
     first = run_train([*common, "-n", "100", *params, "--save-replay-buffer"])
     assert first is not None
     saved = os.path.join(first.save_path, f"{first.env_name}.zip")
-    second = run_train([*common, "-n", "100", *params, "-i", saved, "--save-replay-buffer"])
+    # saves during learn() (the best model, a checkpoint) must not store the continuation's partial (issue #18 review)
+    mid_run_saves = ["--eval-freq", "50", "--eval-episodes", "1", "--save-freq", "50"]
+    second = run_train([*common, "-n", "100", *params, "-i", saved, "--save-replay-buffer", *mid_run_saves])
     assert second is not None and second.save_path != first.save_path
     # RL Zoo read the first run's buffer (saved compact, its filled rows only) and went on filling it
     first_buffer = load_from_pkl(os.path.join(first.save_path, "replay_buffer.pkl"))
@@ -205,6 +207,11 @@ def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_
     assert model.meta_optimizer is not None
     assert model.meta_optimizer.param_groups[0]["lr"] == pytest.approx(1 - 200 / 300)
     assert "learn" not in vars(model)
+    # the saves made during learn() are plain models on the same schedule
+    checkpoints = sorted(name for name in os.listdir(second.save_path) if name.startswith("rl_model_"))
+    assert checkpoints and os.path.exists(os.path.join(second.save_path, "best_model.zip"))
+    checkpoint = MOORL.load(os.path.join(second.save_path, checkpoints[-1]))
+    assert checkpoint.num_timesteps > 100 and "learn" not in vars(checkpoint)
 
 
 # ---------------------------------------------------------------- registration and naming

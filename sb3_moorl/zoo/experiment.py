@@ -1,8 +1,7 @@
 """RL Zoo's ExperimentManager for MOORL: runs named by (environment, dataset), normalised-score evaluation."""
 
-import functools
 import os
-from typing import Any
+from typing import Any, cast
 
 import optuna
 from huggingface_sb3 import EnvironmentName
@@ -58,6 +57,24 @@ class RunName(EnvironmentName):
 
     def __getnewargs__(self) -> tuple[str, str | None]:  # type: ignore[override]
         return (self.gym_id, self.dataset_id)
+
+
+class _ContinuedTraining:
+    """
+    A model seen through RL Zoo's ``learn()`` for ``-i``: its ``learn`` goes on from ``num_timesteps`` (SB3's
+    ``reset_num_timesteps=False``), so the run keeps one schedule; every other attribute is the model's.
+
+    :param model: the loaded agent
+    """
+
+    def __init__(self, model: BaseAlgorithm) -> None:
+        self.model = model
+
+    def learn(self, total_timesteps: int, **kwargs: Any) -> BaseAlgorithm:
+        return self.model.learn(total_timesteps, reset_num_timesteps=False, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.model, name)
 
 
 class MOORLExperimentManager(ExperimentManager):
@@ -156,11 +173,9 @@ class MOORLExperimentManager(ExperimentManager):
         if not self.continue_training:
             super().learn(model)
             return
-        model.learn = functools.partial(model.learn, reset_num_timesteps=False)  # type: ignore[method-assign]
-        try:
-            super().learn(model)
-        finally:
-            del model.learn  # the instance attribute only: the class's learn is back
+        # RL Zoo's learn() on a stand-in, not a patched model: an attribute set on the model would go into every
+        # save made during learn() (the best model, checkpoints) and fail to pickle (issue #18's review)
+        super().learn(cast(BaseAlgorithm, _ContinuedTraining(model)))
 
     def hyperparameters_optimization(self) -> None:
         if not is_rdb_url(self.storage):
