@@ -148,6 +148,8 @@ def test_collector_dataset_loads_aligns_and_trains():
     assert dataset.recover_environment(eval_env=True).unwrapped.radius == 0.1
 
     model = MOORL("MultiInputPolicy", None, offline_dataset=dataset.id, learning_starts=20, batch_size=16, seed=0)
+    # the task the reference scores are for, as RL Zoo's command line picks it: the evaluation spec
+    assert model.env is not None and model.env.envs[0].unwrapped.radius == 0.1  # type: ignore[attr-defined]
     model.learn(40)
     assert model.offline_buffer is not None and model.offline_buffer.size == 250
     assert model.num_timesteps == 40

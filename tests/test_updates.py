@@ -241,3 +241,39 @@ def test_inner_adam_state_crosses_meta_iterations(pendulum_dataset, beta1):
     # the critic's gradient of the last inner step is still on its parameters (the actor's loss leaves it alone)
     momentum_is_last_gradient = all(th.allclose(critic_optimizer.state[p]["exp_avg"], p.grad) for p in parameters)
     assert momentum_is_last_gradient == (beta1 == 0.0)
+
+
+def test_fast_optimizer_kwargs_leave_the_users_choice():
+    """The fastest Adam / SGD implementation unless the user picked one: torch refuses fused and foreach together."""
+    from sb3_moorl.moorl.policies import fast_optimizer_kwargs
+
+    fused_cpu = tuple(int(part) for part in th.__version__.split(".")[:2]) >= (2, 4)
+    assert fast_optimizer_kwargs("cpu") == ({"fused": True} if fused_cpu else {"foreach": True})
+    assert fast_optimizer_kwargs("cpu", th.optim.SGD) == {"foreach": True}
+    assert fast_optimizer_kwargs("cpu", th.optim.RMSprop, {"alpha": 0.9}) == {"alpha": 0.9}
+    assert fast_optimizer_kwargs("cpu", th.optim.Adam, {"foreach": True, "eps": 1e-5}) == {"foreach": True, "eps": 1e-5}
+    assert fast_optimizer_kwargs("cpu", th.optim.SGD, {"fused": False}) == {"fused": False}
+    assert fast_optimizer_kwargs("cpu", th.optim.SGD, {"momentum": 0.9}) == {"foreach": True, "momentum": 0.9}
+
+
+@pytest.mark.parametrize(
+    "meta_optimizer_class, meta_optimizer_kwargs",
+    [(th.optim.Adam, {"foreach": True}), (th.optim.SGD, {"foreach": False, "momentum": 0.5})],
+)
+def test_meta_optimizer_takes_the_users_flags(pendulum_dataset, meta_optimizer_class, meta_optimizer_kwargs):
+    model = MOORL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        pendulum_dataset,
+        meta_optimizer_class=meta_optimizer_class,
+        meta_optimizer_kwargs=meta_optimizer_kwargs,
+        seed=0,
+    )
+    assert model.meta_optimizer is not None
+    group = model.meta_optimizer.param_groups[0]
+    assert all(group[key] == value for key, value in meta_optimizer_kwargs.items())
+
+
+def test_meta_optimizer_lr_is_refused(pendulum_dataset):
+    with pytest.raises(ValueError, match="meta_learning_rate"):
+        MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, meta_optimizer_kwargs={"lr": 0.1})

@@ -108,7 +108,8 @@ class MOORL(OffPolicyAlgorithm):
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy)
     :param env: The environment to learn from (if registered in Gym, can be str). May be None when
-        ``offline_dataset`` is given: the dataset's environment is recovered (``dataset.recover_environment()``)
+        ``offline_dataset`` is given: the dataset's evaluation environment is recovered
+        (``dataset.recover_environment(eval_env=True)``, the collection environment when the dataset has none)
     :param offline_dataset: The offline dataset: a Minari dataset id, read from the local Minari store
         (``MINARI_DATASETS_PATH``), or a ``MinariDataset``. It is read lazily, at the first ``learn()``, and never
         saved with the model (its id is). None: the meta-learning runs on online data alone
@@ -262,10 +263,12 @@ class MOORL(OffPolicyAlgorithm):
         self.download_dataset = download_dataset
         self.offline_dataset_id: str | None = self._resolve_dataset(offline_dataset)
         if env is None and _init_setup_model:
-            # Recover the environment the dataset was collected in (metadata only, no transitions read)
+            # Recover the dataset's environment (metadata only, no transitions read)
             if self.offline_dataset_id is None:
                 raise ValueError("MOORL needs an environment: pass `env`, or an `offline_dataset` that can recover it.")
-            env = self._get_offline_dataset().recover_environment()
+            # The evaluation environment (the task the reference scores are for; the collection one when the dataset
+            # has none), as RL Zoo's command line picks it: for D4RL AntMaze, the fixed-goal task
+            env = self._get_offline_dataset().recover_environment(eval_env=True)
 
         super().__init__(
             policy,
@@ -350,6 +353,11 @@ class MOORL(OffPolicyAlgorithm):
             raise ValueError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}.")
         if self.n_steps > 1 and self.reward_shift != 0.0 and self.gamma == 1.0:
             raise ValueError(_N_STEP_SHIFT_ERROR)
+        if "lr" in self.meta_optimizer_kwargs:
+            raise ValueError(
+                "meta_optimizer_kwargs must not set 'lr': the meta step size is `meta_learning_rate` (a number or a "
+                "schedule of the run's progress)."
+            )
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -408,7 +416,7 @@ class MOORL(OffPolicyAlgorithm):
         self.meta_optimizer = self.meta_optimizer_class(
             self._reptile_meta_params,
             lr=self.meta_lr_schedule(1),  # type: ignore[call-arg]
-            **{**fast_optimizer_kwargs(self.device, self.meta_optimizer_class), **self.meta_optimizer_kwargs},
+            **fast_optimizer_kwargs(self.device, self.meta_optimizer_class, self.meta_optimizer_kwargs),
         )
 
     def _create_aliases(self) -> None:

@@ -12,21 +12,30 @@ from torch import nn
 
 
 def fast_optimizer_kwargs(
-    device: th.device | str, optimizer_class: type[th.optim.Optimizer] = th.optim.Adam
+    device: th.device | str,
+    optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+    user_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """
-    The fastest implementation torch offers for ``optimizer_class`` on ``device`` (issue #5).
+    The keyword arguments of ``optimizer_class``: ``user_kwargs``, with the fastest implementation torch offers on
+    ``device`` (issue #5) unless the user chose one (``fused`` or ``foreach``; torch refuses both at once).
 
     Same update; torch's default on the CPU is a Python loop over the tensors (0.63 ms per Adam step of a
     2 x 256 critic here, against 0.10 ms fused).
     """
-    # Policies are built on the CPU and moved afterwards: no fused kernels where the target may be MPS
-    fused_ok = th.device(device).type in ("cpu", "cuda") and not th.backends.mps.is_available()
+    user_kwargs = {} if user_kwargs is None else user_kwargs
+    if "fused" in user_kwargs or "foreach" in user_kwargs:
+        return dict(user_kwargs)
+    device_type = th.device(device).type
+    # Fused Adam on the CPU came with torch 2.4. Policies are built on the CPU and moved afterwards: no fused
+    # kernels where the target may be MPS.
+    fused_cpu = tuple(int(part) for part in th.__version__.split(".")[:2]) >= (2, 4)
+    fused_ok = (device_type == "cuda" or (device_type == "cpu" and fused_cpu)) and not th.backends.mps.is_available()
     if optimizer_class in (th.optim.Adam, th.optim.AdamW) and fused_ok:
-        return {"fused": True}
+        return {"fused": True, **user_kwargs}
     if optimizer_class in (th.optim.Adam, th.optim.AdamW, th.optim.SGD):
-        return {"foreach": True}
-    return {}
+        return {"foreach": True, **user_kwargs}
+    return dict(user_kwargs)
 
 
 class MOORLPolicy(SACPolicy):
@@ -57,10 +66,7 @@ class MOORLPolicy(SACPolicy):
         return actor, self.make_critic(features_extractor=features_extractor)
 
     def _inner_optimizer_kwargs(self) -> dict[str, Any]:
-        # The user's optimizer_kwargs win; otherwise the fused / foreach implementation
-        if "fused" in self.optimizer_kwargs or "foreach" in self.optimizer_kwargs:
-            return self.optimizer_kwargs
-        return {**fast_optimizer_kwargs(self.device, self.optimizer_class), **self.optimizer_kwargs}
+        return fast_optimizer_kwargs(self.device, self.optimizer_class, self.optimizer_kwargs)
 
     def _build(self, lr_schedule: Schedule) -> None:
         # Meta networks
