@@ -283,6 +283,12 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
     assert combined.storage.metadata["ref_max_score"] == metadata["ref_max_score"]
     assert combined.storage.metadata["combined_datasets"] == ["test/p/medium-v0", "test/p/expert-v0"]
     np.testing.assert_array_equal(combined[1].observations, expert[0].observations)
+    # a source's episode cut by its step budget stays marked, renumbered, and out of the summary's returns
+    collect_dataset("Pendulum-v1", None, n_steps=250, dataset_id="test/p/cut-v0", quality="random", **FAST)
+    with_cut = combine_datasets(["test/p/expert-v0", "test/p/cut-v0"], "test/p/with-cut-v0")
+    assert with_cut.total_episodes == 3 and with_cut.storage.metadata[COLLECTION_METADATA_KEY]["cut_episodes"] == [2]
+    complete = [float(np.sum(episode.rewards)) for episode in with_cut.iterate_episodes() if episode.id != 2]
+    assert summarize_dataset(with_cut).mean_return == pytest.approx(np.mean(complete))
     with pytest.raises(DatasetExistsError, match="--overwrite"):
         combine_datasets(["test/p/medium-v0", "test/p/expert-v0"], "test/p/combined-v0")
     with pytest.raises(FileNotFoundError, match="missing-v0"):
@@ -297,7 +303,8 @@ def test_policy_errors(sac_pendulum, tmp_path):
     env = gym.make("MountainCarContinuous-v0")
     with pytest.raises(FileNotFoundError, match="not found"):
         load_sb3_model(str(tmp_path / "sac_missing.zip"), env.observation_space, env.action_space)
-    with pytest.raises(ValueError, match="shape"):
+    # the saved space's shape is read (gymnasium's `_shape`): our message, not torch's size mismatch
+    with pytest.raises(ValueError, match=r"trained with observations of shape \(3,\)"):
         load_sb3_model(sac_pendulum, env.observation_space, env.action_space)
     with pytest.raises(ValueError, match="needs a teacher"):
         collect_dataset("Pendulum-v1", None, n_steps=10, dataset_id="test/x-v0", quality="expert", **FAST)

@@ -163,3 +163,17 @@ def test_train_matrix_actions(make_dataset, options):
     assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
     action, _ = model.predict(env.observation_space.sample(), deterministic=True)
     assert action.shape == (2, 2)
+
+
+def test_box_dtype_kind_and_dict_against_box_are_mismatches():
+    """Float data in a uint8 image space would be cast unsafely (0.7 -> 0): refused, as a Dict dataset for a Box env."""
+    image = spaces.Box(0, 255, shape=(3, 8, 8), dtype=np.uint8)
+    as_float = spaces.Box(0.0, 1.0, shape=(3, 8, 8), dtype=np.float32)
+    with pytest.raises(ValueError, match=r"Observation space mismatch.*dtype=float32.*dtype=uint8"):
+        check_observation_space(as_float, image, "test/x-v0")
+    # the same kind at another precision is accepted (stored in the model's dtype): float64 data, a float32 env
+    wide = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
+    assert check_observation_space(wide, spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32), "test/x-v0") is False
+    dict_for_box = r"mismatch: dataset 'test/x-v0' has a Dict space with keys \['a'\].*with MultiInputPolicy"
+    with pytest.raises(ValueError, match=dict_for_box):
+        check_observation_space(spaces.Dict({"a": wide}), wide, "test/x-v0")

@@ -67,8 +67,12 @@ def _saved_shapes(path: str) -> tuple[Any, Any]:
         return None, None
 
     def shape(key: str) -> Any:
+        # SB3 writes the space's attributes: gymnasium's keep the shape in `_shape`, old gym's in `shape`
         entry = data.get(key)
-        return tuple(entry["shape"]) if isinstance(entry, dict) and isinstance(entry.get("shape"), list) else None
+        if not isinstance(entry, dict):
+            return None
+        found = entry.get("_shape", entry.get("shape"))
+        return tuple(found) if isinstance(found, list) else None
 
     return shape("observation_space"), shape("action_space")
 

@@ -333,10 +333,17 @@ def combine_datasets(
     if env_spec is not None:
         ensure_env_registered(env_spec.id)
     episodes = [episode for source in sources for episode in read_episodes(source)]
+    # The sources' episodes cut by their step budget, renumbered: the summary leaves them out of the returns
+    cut_episodes, offset = [], 0
+    for source in sources:
+        source_info = source.storage.metadata.get(COLLECTION_METADATA_KEY) or {}
+        cut_episodes += [offset + int(i) for i in source_info.get("cut_episodes", [])]
+        offset += source.total_episodes
     collection_info = {
         "quality": "combined",
         "combined_datasets": list(dataset_ids),
         "sources": [source.storage.metadata.get(COLLECTION_METADATA_KEY) for source in sources],
+        "cut_episodes": cut_episodes,
     }
     authors = set().union(*(source.storage.metadata.get("author", set()) for source in sources))
     dataset = write_dataset(

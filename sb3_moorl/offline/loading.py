@@ -115,6 +115,12 @@ def _mismatch(dataset_space: spaces.Space, model_space: spaces.Space, name: str,
 
 def _leaf_layout(dataset_space: spaces.Space, model_space: spaces.Space, name: str, dataset_id: str) -> bool:
     """Check one non-Dict observation space; return True when channel-last images must be transposed."""
+    if isinstance(dataset_space, spaces.Dict):
+        raise ValueError(
+            f"Observation space mismatch: dataset '{dataset_id}' has a Dict space with keys "
+            f"{sorted(dataset_space.spaces)}, the environment has {_describe(model_space)}. Use the environment the "
+            "dataset was collected in (`dataset.recover_environment()`) with MultiInputPolicy."
+        )
     supported = (spaces.Box, *DISCRETE_OBSERVATION_SPACES)
     if not isinstance(model_space, supported) or not isinstance(dataset_space, supported):
         unsupported = model_space if not isinstance(model_space, supported) else dataset_space
@@ -125,6 +131,10 @@ def _leaf_layout(dataset_space: spaces.Space, model_space: spaces.Space, name: s
             "MultiBinary (MlpPolicy), and a Dict of them (MultiInputPolicy)."
         )
     if isinstance(model_space, spaces.Box) and isinstance(dataset_space, spaces.Box):
+        # Observations are stored in the model's dtype: float data in a uint8 image space would be cast unsafely
+        # (0.7 -> 0), so the kinds (float, unsigned, signed integer, bool) must agree; float64 -> float32 is fine
+        if np.dtype(dataset_space.dtype).kind != np.dtype(model_space.dtype).kind:
+            raise _mismatch(dataset_space, model_space, name or "observation", dataset_id)
         if dataset_space.shape == model_space.shape:
             return False
         # SB3 wraps channel-last image envs in VecTransposeImage: the model sees (C, H, W)
