@@ -287,7 +287,7 @@ def combine_datasets(
     Concatenate datasets of the same environment into a new one (as D4RL's medium-expert = medium + expert).
 
     Unlike ``minari.combine_datasets``, the reference scores and the storage settings (format, JPEG encoding)
-    are kept.
+    are kept. Image observations are decoded and written again: JPEG-encoded ones take a second lossy pass.
 
     :param dataset_ids: Ids of the local datasets to concatenate, in order
     :param dataset_id: Id of the new dataset
