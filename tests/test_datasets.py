@@ -13,6 +13,7 @@ import gymnasium as gym
 import minari
 import numpy as np
 import pytest
+from conftest import ImageEnv
 from stable_baselines3 import SAC
 
 from sb3_moorl.datasets import (
@@ -424,3 +425,15 @@ def test_shared_teacher_loads():
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action.astype(np.float32))
+
+
+def test_image_teacher_loads_on_its_channel_last_env(tmp_path):
+    """SB3 saves a CNN policy's transposed (channel-first) space; the teacher loads and acts on the env's images."""
+    env = ImageEnv()
+    path = tmp_path / "sac_Image.zip"
+    SAC("CnnPolicy", env, buffer_size=1, policy_kwargs=dict(net_arch=[8]), seed=0, device="cpu").save(path)
+    teacher = load_sb3_model(str(path), env.observation_space, env.action_space)
+    assert teacher.observation_space.shape == (3, 36, 36)
+    observation, _ = env.reset(seed=0)
+    action, _ = teacher.predict(observation, deterministic=True)
+    assert action.shape == (1,) and env.action_space.contains(action)

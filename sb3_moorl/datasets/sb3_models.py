@@ -9,6 +9,8 @@ from typing import Any
 
 import gymnasium as gym
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+from stable_baselines3.common.vec_env import VecTransposeImage
 
 
 def _algorithm_classes() -> dict[str, type[BaseAlgorithm]]:
@@ -77,6 +79,18 @@ def _saved_shapes(path: str) -> tuple[Any, Any]:
     return shape("observation_space"), shape("action_space")
 
 
+def model_observation_space(space: gym.Space) -> gym.Space:
+    """
+    The observation space an SB3 model of ``space`` holds: SB3 wraps channel-last image environments in
+    ``VecTransposeImage`` and saves the channel-first space (``predict`` transposes the observations itself).
+    """
+    if isinstance(space, gym.spaces.Box) and is_image_space(space) and not is_image_space_channels_first(space):
+        return VecTransposeImage.transpose_space(space)
+    if isinstance(space, gym.spaces.Dict):
+        return gym.spaces.Dict({key: model_observation_space(subspace) for key, subspace in space.spaces.items()})
+    return space
+
+
 def check_spaces(path: str, observation_space: gym.Space, action_space: gym.Space) -> None:
     """
     Check that a saved SB3 model was trained with spaces of the same shapes as the environment's.
@@ -105,7 +119,8 @@ def load_sb3_model(
     Load an SB3 model for inference, also one trained on an older environment version or on the old ``gym`` package.
 
     :param path: Path to the ``.zip`` model file
-    :param observation_space: The environment's observation space (replaces the pickled one)
+    :param observation_space: The environment's observation space (replaces the pickled one; channel-last images
+        as SB3 saves them, channel-first)
     :param action_space: The environment's action space (replaces the pickled one)
     :param algo: Algorithm name (``sac``, ``tqc``, ...); None: guessed from the file name
     :param device: Torch device
@@ -117,6 +132,7 @@ def load_sb3_model(
     classes = _algorithm_classes()
     if algo not in classes:
         raise ValueError(f"Unknown algorithm {algo!r}, expected one of {sorted(classes)}")
+    observation_space = model_observation_space(observation_space)
     check_spaces(path, observation_space, action_space)
     custom_objects = {
         "observation_space": observation_space,
