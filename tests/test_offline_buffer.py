@@ -1,5 +1,7 @@
 """From a Minari dataset to training tensors: alignment of every transition, layouts, and errors on bad data."""
 
+import warnings
+
 import minari
 import minari.storage.hosting
 import numpy as np
@@ -7,6 +9,7 @@ import pytest
 import torch as th
 from conftest import CounterEnv, GoalEnv, ImageEnv, rollout_episodes
 from gymnasium import spaces
+from minari.data_collector import EpisodeBuffer
 from stable_baselines3.common.vec_env import VecTransposeImage
 
 from sb3_moorl import MOORL
@@ -171,3 +174,25 @@ def test_episodes_beyond_the_stored_dataset(pendulum_dataset):
     assert subset.total_episodes == 2 and list(subset.episode_indices) == [2, 0]
     with pytest.raises(ValueError, match=r"up to episode 5, but the stored dataset has 3 episodes.*set_offline_dataset"):
         load_minari_dataset("test/pendulum/random-v0", episode_indices=[0, 5])
+
+
+def test_per_step_arrays_of_another_length_are_named(counter_episodes):
+    """A hand-made dataset whose actions or terminations do not match its rewards: one error naming each episode."""
+    env = CounterEnv()
+    counter_episodes[1]["actions"] = counter_episodes[1]["actions"][:-1]
+    counter_episodes[3]["terminations"] = np.zeros(8, dtype=bool)
+    # Minari's own buffers (the project's writer refuses such episodes)
+    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(counter_episodes)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # Minari's reminders of unset metadata
+        dataset = minari.create_dataset_from_buffers(
+            "test/counter/lengths-v0",
+            buffers,
+            observation_space=env.observation_space,
+            action_space=env.action_space,
+            data_format="hdf5",
+        )
+    with pytest.raises(
+        ValueError, match=r"(?s)episode 1: 2 actions for 3 rewards.*episode 3: 8 terminations for 7 rewards.*never changes"
+    ):
+        OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)

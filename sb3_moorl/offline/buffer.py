@@ -201,7 +201,23 @@ class OfflineBuffer:
                         checker.add(f"episode {episode.id}: {n_outside} values of {name} outside {obs_spaces[key]}")
                     values = np.asarray(values).reshape(length + 1, *obs_shapes[key])
                 observations[key][obs_pos : obs_pos + length + 1] = values
-            episode_actions = np.asarray(episode.actions, dtype=np.float64).reshape(length, action_dim)
+            # Per-step arrays of another length (a hand-made dataset): named here, not a numpy broadcast error later
+            step_arrays = {
+                "actions": episode.actions,
+                "terminations": episode.terminations,
+                "truncations": episode.truncations,
+            }
+            wrong = {name: len(values) for name, values in step_arrays.items() if len(values) != length}
+            episode_actions = np.asarray(episode.actions, dtype=np.float64)
+            if not wrong and episode_actions.size != length * action_dim:
+                wrong["action values"] = episode_actions.size
+            if wrong:
+                found = ", ".join(f"{count} {name}" for name, count in wrong.items())
+                checker.add(f"episode {episode.id}: {found} for {length} rewards (actions of size {action_dim} each)")
+                obs_pos += length + 1
+                step_pos += length
+                continue
+            episode_actions = episode_actions.reshape(length, action_dim)
             checker.non_finite("actions", episode_actions, episode.id)
             checker.non_finite("rewards", np.asarray(episode.rewards), episode.id)
             out_of_bounds = (episode_actions < low - ACTION_BOUND_TOLERANCE) | (
