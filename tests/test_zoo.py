@@ -308,6 +308,9 @@ def test_train_then_enjoy(ref_dataset, tmp_path, monkeypatch):
     result = run_enjoy(["--dataset", REF_DATASET, "-f", str(tmp_path), "--no-render", "-n", "400", "--verbose", "0"])
     assert result is not None and result.dataset_id == REF_DATASET
     assert len(result.episode_returns) == 2
+    # loaded for inference, as RL Zoo loads SAC: a one-row replay buffer, not the saved 1M
+    assert isinstance(result.model, MOORL) and result.model.replay_buffer is not None
+    assert result.model.replay_buffer.buffer_size == 1
     expected = 100 * (np.array(result.episode_returns) + 1400) / 1250
     np.testing.assert_allclose(result.normalized_scores, expected)
 

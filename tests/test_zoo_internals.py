@@ -89,6 +89,11 @@ INTERNALS = [
         ),
     ),
     (
+        "rl_zoo3.enjoy loads the model with ALGOS[algo].load(...), ALGOS looked up at call time",
+        "zoo/enjoy.py patches ALGOS to load MOORL with a one-row replay buffer",
+        lambda: "ALGOS[algo].load(" in _source(rl_zoo3.enjoy.enjoy) and hasattr(rl_zoo3.enjoy, "ALGOS"),
+    ),
+    (
         "EvalCallback records its results, then calls self.logger.dump(self.num_timesteps)",
         "callbacks.py's NormalizedScoreEvalCallback adds its score before that dump",
         lambda: "self.logger.dump(self.num_timesteps)" in _source(EvalCallback._on_step),

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
@@ -66,12 +67,14 @@ class EnjoyResult:
     :param dataset_id: Its offline dataset, or None
     :param episode_returns: Returns of the finished episodes
     :param normalized_scores: Their D4RL normalised scores (x100), None without reference scores
+    :param model: The loaded model (None if RL Zoo did not load one)
     """
 
     model_path: str
     dataset_id: str | None
     episode_returns: list[float] = field(default_factory=list)
     normalized_scores: list[float] | None = None
+    model: BaseAlgorithm | None = None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -173,6 +176,17 @@ def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
         recorders.append(recorder)
         return recorder
 
+    models: list[BaseAlgorithm] = []
+    algorithm = zoo_enjoy.ALGOS[ALGO_NAME]
+
+    class InferenceLoad:
+        """MOORL's ``load`` with a one-row replay buffer, as RL Zoo's enjoy loads its own off-policy algorithms."""
+
+        @staticmethod
+        def load(*load_args: Any, **load_kwargs: Any) -> BaseAlgorithm:
+            models.append(algorithm.load(*load_args, **{"buffer_size": 1, "optimize_memory_usage": False, **load_kwargs}))
+            return models[-1]
+
     zoo_enjoy_get_model_path, zoo_create_test_env = zoo_enjoy.get_model_path, zoo_enjoy.create_test_env
     zoo_argv = [*rest, "--algo", ALGO_NAME, "--env", env_id, "-f", args.folder, "--exp-id", str(args.exp_id)]
     with (
@@ -182,12 +196,14 @@ def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
             EnvironmentName=lambda env: RunName(env, dataset_id),
             get_model_path=get_model_path,
             create_test_env=create_test_env,
+            ALGOS={**zoo_enjoy.ALGOS, ALGO_NAME: InferenceLoad},
         ),
         command_line("moorl-enjoy", zoo_argv),
     ):
         zoo_enjoy.enjoy()
 
     result = EnjoyResult(model_path=model_paths[-1], dataset_id=saved_dataset_id(model_paths[-1]) or dataset_id)
+    result.model = models[-1] if models else None
     result.episode_returns = recorders[-1].episode_returns if recorders else []
     info = read_dataset_info(result.dataset_id) if result.dataset_id is not None else None
     if info is not None and info.has_reference_scores and result.episode_returns:
