@@ -389,18 +389,25 @@ def _steadiness_lines(
         f"{LABELS[method]} scores above {LABELS[reference]}.",
         "",
         f"| task | method | lowest of the last {LAST_EVALUATIONS} | mean of the last {LAST_EVALUATIONS} | Q at 30K "
-        f"| final Q | evaluations ahead (seed: count) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        f"| final Q | evaluations ahead (seed: count) | Δ lowest | Δ mean of the last {LAST_EVALUATIONS} |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+
+    def tails(task: str, name: str, seeds: Sequence[int] | None = None) -> list[list[float]]:
+        return [cell["normalized_score"][-LAST_EVALUATIONS:] for cell in _study_cells(study, by_key, task, name, seeds)]
+
     for task in study.tasks:
         for name in (method, reference):
             group = _study_cells(study, by_key, task, name)
-            tails = [cell["normalized_score"][-LAST_EVALUATIONS:] for cell in group]
             q_30k = [cell["q_value"][cell["timesteps"].index(30_000)] for cell in group if 30_000 in cell["timesteps"]]
-            ahead = "—"
+            ahead, delta_lowest, delta_mean = "—", "—", "—"
             if name == method:
+                paired = _common_seeds(study, by_key, task, method, reference)
+                our_tails, their_tails = tails(task, method, paired), tails(task, reference, paired)
+                delta_lowest = _difference([min(t) for t in our_tails], [min(t) for t in their_tails])
+                delta_mean = _difference([float(np.mean(t)) for t in our_tails], [float(np.mean(t)) for t in their_tails])
                 counts = []
-                for seed in _common_seeds(study, by_key, task, method, reference):
+                for seed in paired:
                     (ours,), (theirs,) = (_study_cells(study, by_key, task, side, [seed]) for side in (method, reference))
                     theirs_at = dict(zip(theirs["timesteps"], theirs["normalized_score"], strict=True))
                     steps = [step for step in ours["timesteps"] if step in theirs_at]
@@ -410,11 +417,13 @@ def _steadiness_lines(
             row = [
                 task,
                 LABELS.get(name, name),
-                _format([min(tail) for tail in tails], n_seeds),
-                _format([float(np.mean(tail)) for tail in tails], n_seeds),
+                _format([min(tail) for tail in tails(task, name)], n_seeds),
+                _format([float(np.mean(tail)) for tail in tails(task, name)], n_seeds),
                 _format(q_30k, n_seeds),
                 _format([cell["q_value"][-1] for cell in group if cell["q_value"]], n_seeds),
                 ahead,
+                delta_lowest,
+                delta_mean,
             ]
             lines.append("| " + " | ".join(row) + " |")
     return lines

@@ -110,9 +110,18 @@ def test_study_section_pairs_seeds_and_sets_the_longer_budget_beside_the_30k_gri
     # evaluation) 6 and 7; ahead of symmetric at the last evaluation only, on each seed
     table = longer[longer.index("Steadiness:") :].splitlines()
     steady = {line.split(" | ")[1]: line for line in table if line.startswith("| cheetah-40k | ")}
-    moorl_row = ["51.0 ± 1.0", "73.7 ± 0.3", "6.5 ± 0.5", "8.5 ± 0.5", "0: 1/8, 1: 1/8 |"]
+    # paired: lowest 50 - 60 and 52 - 62 (-10 ± 1.4, a loss); means 73.3 - 70 and 74 - 74 (+1.7 ± 2.0, a tie)
+    moorl_row = [
+        "51.0 ± 1.0",
+        "73.7 ± 0.3",
+        "6.5 ± 0.5",
+        "8.5 ± 0.5",
+        "0: 1/8, 1: 1/8",
+        "-10.0 ± 1.4 (loss)",
+        "+1.7 ± 2.0 (tie) |",
+    ]
     assert steady["MOORL (K = 4)"].split(" | ")[2:] == moorl_row
-    symmetric_row = ["61.0 ± 1.0", "72.0 ± 2.0", "1.0 ± 0.0", "1.0 ± 0.0", "— |"]
+    symmetric_row = ["61.0 ± 1.0", "72.0 ± 2.0", "1.0 ± 0.0", "1.0 ± 0.0", "—", "—", "— |"]
     assert steady["SAC + symmetric sampling"].split(" | ")[2:] == symmetric_row
     assert (tmp_path / "screening.png").stat().st_size > 0 and (tmp_path / "long.png").stat().st_size > 0
     # the study's variants have their own figure: none left for investigation.png
