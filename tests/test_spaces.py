@@ -171,9 +171,13 @@ def test_box_dtype_kind_and_dict_against_box_are_mismatches():
     as_float = spaces.Box(0.0, 1.0, shape=(3, 8, 8), dtype=np.float32)
     with pytest.raises(ValueError, match=r"Observation space mismatch.*dtype=float32.*dtype=uint8"):
         check_observation_space(as_float, image, "test/x-v0")
-    # the same kind at another precision is accepted (stored in the model's dtype): float64 data, a float32 env
+    # the same kind at another precision, and a safe cast, are accepted (stored in the model's dtype)
     wide = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
     assert check_observation_space(wide, spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32), "test/x-v0") is False
+    integers = spaces.Box(-5, 5, shape=(3,), dtype=np.int64)
+    assert check_observation_space(integers, spaces.Box(-5.0, 5.0, shape=(3,), dtype=np.float32), "test/x-v0") is False
+    with pytest.raises(ValueError, match=r"dtype=int64.*dtype=uint8"):
+        check_observation_space(spaces.Box(-5, 5, shape=(3, 8, 8), dtype=np.int64), image, "test/x-v0")
     dict_for_box = r"mismatch: dataset 'test/x-v0' has a Dict space with keys \['a'\].*with MultiInputPolicy"
     with pytest.raises(ValueError, match=dict_for_box):
         check_observation_space(spaces.Dict({"a": wide}), wide, "test/x-v0")

@@ -263,11 +263,11 @@ class MOORL(OffPolicyAlgorithm):
         self.download_dataset = download_dataset
         self.offline_dataset_id: str | None = self._resolve_dataset(offline_dataset)
         if env is None and _init_setup_model:
-            # Recover the dataset's environment (metadata only, no transitions read)
             if self.offline_dataset_id is None:
                 raise ValueError("MOORL needs an environment: pass `env`, or an `offline_dataset` that can recover it.")
-            # The evaluation environment (the task the reference scores are for; the collection one when the dataset
-            # has none), as RL Zoo's command line picks it: for D4RL AntMaze, the fixed-goal task
+            # The dataset's evaluation environment (metadata only, no transitions read): the task its reference scores
+            # are for, the collection one when it has none, as RL Zoo's command line picks it (D4RL AntMaze: the
+            # fixed-goal task)
             env = self._get_offline_dataset().recover_environment(eval_env=True)
 
         super().__init__(

@@ -132,8 +132,8 @@ def _leaf_layout(dataset_space: spaces.Space, model_space: spaces.Space, name: s
         )
     if isinstance(model_space, spaces.Box) and isinstance(dataset_space, spaces.Box):
         # Observations are stored in the model's dtype: float data in a uint8 image space would be cast unsafely
-        # (0.7 -> 0), so the kinds (float, unsigned, signed integer, bool) must agree; float64 -> float32 is fine
-        if np.dtype(dataset_space.dtype).kind != np.dtype(model_space.dtype).kind:
+        # (0.7 -> 0). Safe casts and casts within a kind (float64 -> float32, integers -> float) are fine.
+        if not np.can_cast(dataset_space.dtype, model_space.dtype, casting="same_kind"):
             raise _mismatch(dataset_space, model_space, name or "observation", dataset_id)
         if dataset_space.shape == model_space.shape:
             return False
