@@ -414,11 +414,12 @@ def _steadiness_lines(
                     ours_at = dict(zip(ours["timesteps"], ours["normalized_score"], strict=True))
                     counts.append(f"{seed}: {sum(ours_at[step] > theirs_at[step] for step in steps)}/{len(steps)}")
                 ahead = ", ".join(counts) or "missing"
+            run_tails = tails(task, name)
             row = [
                 task,
                 LABELS.get(name, name),
-                _format([min(tail) for tail in tails(task, name)], n_seeds),
-                _format([float(np.mean(tail)) for tail in tails(task, name)], n_seeds),
+                _format([min(tail) for tail in run_tails], n_seeds),
+                _format([float(np.mean(tail)) for tail in run_tails], n_seeds),
                 _format(q_30k, n_seeds),
                 _format([cell["q_value"][-1] for cell in group if cell["q_value"]], n_seeds),
                 ahead,
