@@ -141,6 +141,51 @@ def test_nan_is_an_error_and_data_is_untouched(make_dataset, counter_episodes):
     assert np.isnan(episode.rewards[2])
 
 
+def test_float64_beyond_float32_range_is_an_error(make_dataset, counter_episodes):
+    """Finite float64 values that float32 cannot hold would become inf once stored: named, like NaN."""
+    env = CounterEnv()
+    wide_space = spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float64)
+    for episode in counter_episodes:
+        episode["observations"] = episode["observations"].astype(np.float64)
+    counter_episodes[2]["observations"][1, 0] = -1e39
+    counter_episodes[4]["rewards"] = counter_episodes[4]["rewards"].astype(np.float64)
+    counter_episodes[4]["rewards"][0] = 1e300
+    dataset = make_dataset("test/counter/wide-v0", counter_episodes, wide_space, env.action_space)
+    with pytest.raises(
+        ValueError,
+        match=r"(?s)episode 2: 1 values in observations beyond float32's range.*episode 4: 1 values in rewards beyond",
+    ):
+        OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+    # float64 values float32 can hold are read as before
+    counter_episodes[2]["observations"][1, 0] = -1e30
+    counter_episodes[4]["rewards"][0] = 1e30
+    dataset = make_dataset("test/counter/wide-v1", counter_episodes, wide_space, env.action_space)
+    buffer = OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+    assert th.isfinite(buffer.observations).all() and th.isfinite(buffer.rewards).all()  # type: ignore[arg-type]
+
+
+def test_termination_before_the_last_step_warns_and_is_kept(counter_episodes):
+    """A hand-made episode flagged terminal mid-way: a warning names it; the flags are used as written."""
+    env = CounterEnv()
+    counter_episodes[3]["terminations"][2] = True  # episode 3 (7 steps) "terminates" at step 2, then goes on
+    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(counter_episodes)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # Minari's reminders of unset metadata
+        dataset = minari.create_dataset_from_buffers(
+            "test/counter/early-end-v0",
+            buffers,
+            observation_space=env.observation_space,
+            action_space=env.action_space,
+            data_format="hdf5",
+        )
+    with pytest.warns(UserWarning, match=r"1 episodes are terminated or truncated.*episode 3, step 2 of 7"):
+        buffer = OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+    # episode 3 starts after 5 + 3 + 1 transitions; its step 2 is terminal, its step 3 is kept, non-terminal
+    first = 5 + 3 + 1
+    assert buffer.dones[first + 2, 0] == 1.0 and buffer.dones[first + 3, 0] == 0.0
+    assert buffer.size == 5 + 3 + 1 + 7 + 4
+
+
 def test_actions_out_of_bounds(make_dataset, counter_episodes):
     env = CounterEnv()
     counter_episodes[0]["actions"][1, 0] = 2.5

@@ -132,6 +132,12 @@ def episode_to_buffer(
             f"rewards, terminations and truncations must have the same length, "
             f"got {n_steps}, {len(terminations)}, {len(truncations)}"
         )
+    early = np.flatnonzero(np.logical_or(terminations[:-1], truncations[:-1]))
+    if early.size:
+        raise ValueError(
+            f"The episode is terminated or truncated at step {early[0]} of {n_steps}, before its last step: an episode "
+            "ends at its first termination or truncation, so split it into two episodes there"
+        )
     observations = _as_tree(episode["observations"], observation_space, n_steps + 1, "observations")
     actions = _as_tree(episode["actions"], action_space, n_steps, "actions")
     infos = episode.get("infos")

@@ -1,5 +1,6 @@
 """The offline buffer: a Minari dataset held as tensors on the training device."""
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -43,12 +44,67 @@ class _DatasetChecker:
         self.dataset_id = dataset_id
         self.max_reported = max_reported
         self.problems: list[str] = []
+        self.early_ends: list[tuple[int, int, int]] = []  # (episode, first step flagged, length)
 
     def non_finite(self, name: str, values: np.ndarray, episode_id: int) -> None:
+        """Flag NaN / inf, and finite values that would become inf when stored as float32 (float64 beyond 3.4e38)."""
         if np.issubdtype(values.dtype, np.floating):
-            n_bad = int(np.size(values) - np.count_nonzero(np.isfinite(values)))
+            finite = np.isfinite(values)
+            n_bad = int(np.size(values) - np.count_nonzero(finite))
             if n_bad:
                 self.problems.append(f"episode {episode_id}: {n_bad} non-finite (NaN/inf) values in {name}")
+            float32_max = float(np.finfo(np.float32).max)
+            if np.finfo(values.dtype).max > float32_max:
+                n_over = int(np.count_nonzero(np.abs(values[finite]) > float32_max))
+                if n_over:
+                    self.problems.append(
+                        f"episode {episode_id}: {n_over} values in {name} beyond float32's range "
+                        f"(|x| > {float32_max:.2e}), which would become inf when stored as float32"
+                    )
+
+    def step_arrays(self, episode: Any, length: int, action_dim: int) -> np.ndarray | None:
+        """
+        The episode's actions as ``(length, action_dim)`` float64, or None (and a problem) when a per-step array
+        has another length (a hand-made dataset): named here, not a numpy broadcast error later.
+        """
+        arrays = {"actions": episode.actions, "terminations": episode.terminations, "truncations": episode.truncations}
+        wrong = {name: len(values) for name, values in arrays.items() if len(values) != length}
+        actions = np.asarray(episode.actions, dtype=np.float64)
+        if not wrong and actions.size != length * action_dim:
+            wrong["action values"] = actions.size
+        if wrong:
+            found = ", ".join(f"{count} {name}" for name, count in wrong.items())
+            self.add(f"episode {episode.id}: {found} for {length} rewards (actions of size {action_dim} each)")
+            return None
+        return actions.reshape(length, action_dim)
+
+    def actions_in_bounds(self, actions: np.ndarray, low: np.ndarray, high: np.ndarray, episode_id: int) -> None:
+        out_of_bounds = (actions < low - ACTION_BOUND_TOLERANCE) | (actions > high + ACTION_BOUND_TOLERANCE)
+        if out_of_bounds.any():
+            self.add(
+                f"episode {episode_id}: {int(out_of_bounds.sum())} action values outside the action space bounds "
+                f"[{low.min()}, {high.max()}]"
+            )
+
+    def early_end(self, episode: Any, length: int) -> None:
+        """Note a termination or truncation before the episode's last step (a hand-made dataset)."""
+        early = np.flatnonzero(np.logical_or(episode.terminations[:-1], episode.truncations[:-1]))
+        if early.size:
+            self.early_ends.append((episode.id, int(early[0]), length))
+
+    def warn_early_ends(self) -> None:
+        # Valid transitions, so a warning, not an error: the flags are used as written (see OfflineBuffer)
+        if not self.early_ends:
+            return
+        episode_id, step, length = self.early_ends[0]
+        warnings.warn(
+            f"Offline dataset '{self.dataset_id}': {len(self.early_ends)} episodes are terminated or truncated before "
+            f"their last step (first: episode {episode_id}, step {step} of {length}). Those flags are used as "
+            "written: a termination stops bootstrapping there, a truncation stops n-step returns, and the episode's "
+            "later steps are kept. If the flags are wrong, write a corrected dataset.",
+            UserWarning,
+            stacklevel=3,
+        )
 
     def add(self, problem: str) -> None:
         self.problems.append(problem)
@@ -200,37 +256,21 @@ class OfflineBuffer:
                     if n_outside:
                         checker.add(f"episode {episode.id}: {n_outside} values of {name} outside {obs_spaces[key]}")
                     values = np.asarray(values).reshape(length + 1, *obs_shapes[key])
-                observations[key][obs_pos : obs_pos + length + 1] = values
-            # Per-step arrays of another length (a hand-made dataset): named here, not a numpy broadcast error later
-            step_arrays = {
-                "actions": episode.actions,
-                "terminations": episode.terminations,
-                "truncations": episode.truncations,
-            }
-            wrong = {name: len(values) for name, values in step_arrays.items() if len(values) != length}
-            episode_actions = np.asarray(episode.actions, dtype=np.float64)
-            if not wrong and episode_actions.size != length * action_dim:
-                wrong["action values"] = episode_actions.size
-            if wrong:
-                found = ", ".join(f"{count} {name}" for name, count in wrong.items())
-                checker.add(f"episode {episode.id}: {found} for {length} rewards (actions of size {action_dim} each)")
+                with np.errstate(over="ignore"):  # values beyond float32's range are reported by the checker
+                    observations[key][obs_pos : obs_pos + length + 1] = values
+            episode_actions = checker.step_arrays(episode, length, action_dim)
+            if episode_actions is None:
                 obs_pos += length + 1
                 step_pos += length
                 continue
-            episode_actions = episode_actions.reshape(length, action_dim)
+            checker.early_end(episode, length)
             checker.non_finite("actions", episode_actions, episode.id)
             checker.non_finite("rewards", np.asarray(episode.rewards), episode.id)
-            out_of_bounds = (episode_actions < low - ACTION_BOUND_TOLERANCE) | (
-                episode_actions > high + ACTION_BOUND_TOLERANCE
-            )
-            if out_of_bounds.any():
-                checker.add(
-                    f"episode {episode.id}: {int(out_of_bounds.sum())} action values outside the action space bounds "
-                    f"[{low.min()}, {high.max()}]"
-                )
+            checker.actions_in_bounds(episode_actions, low, high, episode.id)
             # Same rescaling as `policy.scale_action` in SB3's off-policy rollout collection
             actions[step_pos : step_pos + length] = 2.0 * (episode_actions - low) / (high - low) - 1.0
-            rewards[step_pos : step_pos + length, 0] = episode.rewards
+            with np.errstate(over="ignore"):  # as for observations
+                rewards[step_pos : step_pos + length, 0] = episode.rewards
             dones[step_pos : step_pos + length, 0] = episode.terminations
             # n-step returns stop at terminations, truncations and the episode's end (SB3's NStepReplayBuffer)
             ends[step_pos : step_pos + length] = np.logical_or(episode.terminations, episode.truncations)
@@ -240,6 +280,7 @@ class OfflineBuffer:
             obs_pos += length + 1
             step_pos += length
         checker.raise_if_any()
+        checker.warn_early_ends()
         if step_pos != n_transitions:
             raise ValueError(f"Offline dataset '{dataset_id}' holds {step_pos} steps, its metadata says {n_transitions}.")
 
