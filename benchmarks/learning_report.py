@@ -378,19 +378,20 @@ def _steadiness_lines(
 ) -> list[str]:
     """
     What the paper claims for the meta step, at a longer budget (issue #18): steadier learning and stable Q values.
-    Per run: the lowest and the mean score over its last ``LAST_EVALUATIONS`` evaluations, Q on dataset transitions
-    at 30K and at the end, and (paired by seed) at how many evaluations ``method`` scores above ``reference``.
+    Per run: the score at 30K, the lowest and the mean score over its last ``LAST_EVALUATIONS`` evaluations, Q on
+    dataset transitions at 30K and at the end, and (paired by seed) at how many evaluations ``method`` scores above
+    ``reference``.
     """
     n_seeds = len(study.seeds)
     lines = [
         "",
-        f"Steadiness: each run's lowest and mean score over its last {LAST_EVALUATIONS} evaluations (mean ± SE over "
-        f"seeds); Q on dataset transitions at 30K and at the end; and, seed by seed, at how many evaluations "
-        f"{LABELS[method]} scores above {LABELS[reference]}.",
+        f"Steadiness: each run's score at 30K, and its lowest and mean score over its last {LAST_EVALUATIONS} "
+        f"evaluations (mean ± SE over seeds); Q on dataset transitions at 30K and at the end; and, seed by seed, at "
+        f"how many evaluations {LABELS[method]} scores above {LABELS[reference]}.",
         "",
-        f"| task | method | lowest of the last {LAST_EVALUATIONS} | mean of the last {LAST_EVALUATIONS} | Q at 30K "
-        f"| final Q | evaluations ahead (seed: count) | Δ lowest | Δ mean of the last {LAST_EVALUATIONS} |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"| task | method | score at 30K | lowest of the last {LAST_EVALUATIONS} | mean of the last {LAST_EVALUATIONS} "
+        f"| Q at 30K | final Q | evaluations ahead (seed: count) | Δ lowest | Δ mean of the last {LAST_EVALUATIONS} |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
 
     def tails(task: str, name: str, seeds: Sequence[int] | None = None) -> list[list[float]]:
@@ -400,6 +401,7 @@ def _steadiness_lines(
         for name in (method, reference):
             group = _study_cells(study, by_key, task, name)
             q_30k = [cell["q_value"][cell["timesteps"].index(30_000)] for cell in group if 30_000 in cell["timesteps"]]
+            score_30k = [score for score in (_score_at(cell, 30_000) for cell in group) if score is not None]
             ahead, delta_lowest, delta_mean = "—", "—", "—"
             if name == method:
                 paired = _common_seeds(study, by_key, task, method, reference)
@@ -418,6 +420,7 @@ def _steadiness_lines(
             row = [
                 task,
                 LABELS.get(name, name),
+                _format(score_30k, n_seeds),
                 _format([min(tail) for tail in run_tails], n_seeds),
                 _format([float(np.mean(tail)) for tail in run_tails], n_seeds),
                 _format(q_30k, n_seeds),

@@ -81,7 +81,7 @@ def test_study_section_pairs_seeds_and_sets_the_longer_budget_beside_the_30k_gri
         # a longer run: evaluations at 5K ... 40K, its 30K point the 6th
         _cell("cheetah-40k", "symmetric", 0, [10.0, 20, 30, 40, 50, 60, 70, 80], [1.0] * 8),
         _cell("cheetah-40k", "symmetric", 1, [10.0, 20, 30, 40, 50, 62, 70, 90], [1.0] * 8),
-        _cell("cheetah-40k", "moorl", 0, [10.0, 20, 30, 40, 50, 50, 70, 100], [1.0, 2, 3, 4, 5, 6, 7, 8]),
+        _cell("cheetah-40k", "moorl", 0, [10.0, 20, 30, 40, 50, 50, 45, 100], [1.0, 2, 3, 4, 5, 6, 7, 8]),
         _cell("cheetah-40k", "moorl", 1, [10.0, 20, 30, 40, 50, 52, 70, 100], [2.0, 3, 4, 5, 6, 7, 8, 9]),
         _cell("cheetah", "moorl", 0, [20.0, 30.0], [1.0, 2.0]),
         _cell("cheetah", "moorl", 1, [20.0, 40.0], [1.0, 2.0]),
@@ -106,22 +106,23 @@ def test_study_section_pairs_seeds_and_sets_the_longer_budget_beside_the_30k_gri
     # MOORL - symmetric: 30K grid final 35 - 65 (a loss); this run at 30K 51 - 61 (a loss); final 100 - 85 (a win)
     ordering = next(line for line in longer.splitlines() if line.startswith("| cheetah-40k | -30.0"))
     assert ordering.split(" | ")[1:4] == ["-30.0 ± 7.1 (loss)", "-10.0 ± 1.4 (loss)", "+15.0 ± 5.0 (win)"]
-    # steadiness over the last 3 evaluations: MOORL's lowest 50 and 52, means 73.3 and 74; Q at 30K (the 6th
-    # evaluation) 6 and 7; ahead of symmetric at the last evaluation only, on each seed
+    # steadiness: MOORL's score at 30K (the 6th evaluation) 50 and 52; over the last 3 evaluations its lowest 45 and
+    # 52, means 65 and 74; Q at 30K 6 and 7; ahead of symmetric at the last evaluation only, on each seed
     table = longer[longer.index("Steadiness:") :].splitlines()
     steady = {line.split(" | ")[1]: line for line in table if line.startswith("| cheetah-40k | ")}
-    # paired: lowest 50 - 60 and 52 - 62 (-10 ± 1.4, a loss); means 73.3 - 70 and 74 - 74 (+1.7 ± 2.0, a tie)
+    # lowest 48.5 ± 3.5 against 61 ± 1 (-12.5 ± 3.6, a loss); means 69.5 ± 4.5 against 72 ± 2 (-2.5 ± 4.9, a tie)
     moorl_row = [
         "51.0 ± 1.0",
-        "73.7 ± 0.3",
+        "48.5 ± 3.5",
+        "69.5 ± 4.5",
         "6.5 ± 0.5",
         "8.5 ± 0.5",
         "0: 1/8, 1: 1/8",
-        "-10.0 ± 1.4 (loss)",
-        "+1.7 ± 2.0 (tie) |",
+        "-12.5 ± 3.6 (loss)",
+        "-2.5 ± 4.9 (tie) |",
     ]
     assert steady["MOORL (K = 4)"].split(" | ")[2:] == moorl_row
-    symmetric_row = ["61.0 ± 1.0", "72.0 ± 2.0", "1.0 ± 0.0", "1.0 ± 0.0", "—", "—", "— |"]
+    symmetric_row = ["61.0 ± 1.0", "61.0 ± 1.0", "72.0 ± 2.0", "1.0 ± 0.0", "1.0 ± 0.0", "—", "—", "— |"]
     assert steady["SAC + symmetric sampling"].split(" | ")[2:] == symmetric_row
     assert (tmp_path / "screening.png").stat().st_size > 0 and (tmp_path / "long.png").stat().st_size > 0
     # the study's variants have their own figure: none left for investigation.png
