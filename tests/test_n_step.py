@@ -1,5 +1,6 @@
 """n-step returns on the offline buffer mean what they mean in SB3's NStepReplayBuffer (issue #15)."""
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -116,3 +117,20 @@ def test_reward_shift_inside_n_step_returns(make_dataset, counter_episodes):
     index = th.arange(model.offline_buffer.size)
     transformed = model._transform_rewards(model.offline_buffer._get_samples(index))
     th.testing.assert_close(transformed.rewards, reference._get_samples(index).rewards)
+
+
+def test_loading_an_n_step_model_does_not_warn_that_n_steps_is_ignored(tmp_path):
+    """
+    SB3 2.9.2 warns that `n_steps` is ignored whenever `replay_buffer_class` is set, so at every load of an n-step
+    model (the class is saved). MOORL silences that warning only where the buffer's kwargs carry n_steps and gamma.
+    """
+    model = MOORL("MlpPolicy", "Pendulum-v1", n_steps=3, gamma=GAMMA, buffer_size=100, policy_kwargs=dict(net_arch=[8]))
+    model.save(tmp_path / "model.zip")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=r".*n_steps.*ignored")
+        loaded = MOORL.load(tmp_path / "model.zip")
+    assert isinstance(loaded.replay_buffer, NStepReplayBuffer)
+    assert (loaded.replay_buffer.n_steps, loaded.replay_buffer.gamma) == (3, GAMMA)
+    # where n_steps really is ignored (a custom class without it in its kwargs), SB3's warning stays
+    with pytest.warns(UserWarning, match=r"`n_steps=3` is ignored because a custom `replay_buffer_class`"):
+        MOORL("MlpPolicy", "Pendulum-v1", n_steps=3, replay_buffer_class=NStepReplayBuffer, buffer_size=100)

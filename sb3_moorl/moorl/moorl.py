@@ -336,6 +336,16 @@ class MOORL(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------ set-up
 
+    def _n_step_buffer_configured(self) -> bool:
+        """Whether the online buffer is an n-step buffer set up with this model's ``n_steps`` and ``gamma``."""
+        return (
+            self.n_steps > 1
+            and self.replay_buffer_class is not None
+            and issubclass(self.replay_buffer_class, NStepReplayBuffer)
+            and self.replay_buffer_kwargs.get("n_steps") == self.n_steps
+            and self.replay_buffer_kwargs.get("gamma") == self.gamma
+        )
+
     def _check_arguments(self) -> None:
         if self.inner_steps < 1:
             raise ValueError(f"inner_steps must be at least 1, got {self.inner_steps}.")
@@ -360,7 +370,12 @@ class MOORL(OffPolicyAlgorithm):
             )
 
     def _setup_model(self) -> None:
-        super()._setup_model()
+        with warnings.catch_warnings():
+            if self._n_step_buffer_configured():
+                # SB3 2.9.2 warns that `n_steps` is ignored whenever `replay_buffer_class` is set, and the class is
+                # saved: every load of an n-step model warned. Here the buffer's kwargs carry n_steps, so it is not.
+                warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
+            super()._setup_model()
         if not isinstance(self.policy, MOORLPolicy):
             raise TypeError(
                 f"MOORL needs a MOORLPolicy (MlpPolicy, CnnPolicy, MultiInputPolicy of sb3_moorl), got "
