@@ -1,10 +1,13 @@
 """Golden tests: the update rules on tiny fixed tensors against values computed by hand."""
 
 import math
+from typing import Any
 
 import pytest
 import torch as th
+from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 from stable_baselines3.common.utils import ConstantSchedule
 
@@ -119,6 +122,70 @@ def test_meta_iteration_interpolates(pendulum_dataset, meta_lr):
         th.testing.assert_close(after, before + meta_lr * (inner - before), rtol=1e-5, atol=1e-6)
     # the inner weights did move away from the meta weights: the comparison is not trivial
     assert any(not th.allclose(inner, before) for before, inner in zip(meta_before, adapted, strict=True))
+
+
+@pytest.mark.parametrize("antmaze_options", [False, True])
+def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, monkeypatch):
+    """
+    The baselines' mechanism (``meta_update=False``, as the benchmark's ``sac`` and ``symmetric``): one train()
+    call's K = 4 inner steps are SB3 SAC's 4 gradient steps on the same batches and noise, for the actor, the
+    critics, their targets and the temperature. SAC has no AntMaze options (no clipped double Q, no entropy
+    backup): with them, each target is built with both off, and the critics end elsewhere than SAC's.
+    """
+    clipped_double_q = entropy_backup = not antmaze_options
+    target_options: list[tuple[bool, bool]] = []
+
+    def recorded_target(*args: Any, **kwargs: Any) -> th.Tensor:
+        target_options.append((kwargs["clipped_double_q"], kwargs["entropy_backup"]))
+        return soft_bellman_target(*args, **kwargs)
+
+    monkeypatch.setattr("sb3_moorl.moorl.moorl.soft_bellman_target", recorded_target)
+    common = dict(batch_size=16, learning_starts=1_000, buffer_size=500, policy_kwargs=dict(net_arch=[16]), seed=0)
+    sac = SAC("MlpPolicy", "Pendulum-v1", target_entropy=-1.0, **common)  # type: ignore[arg-type]
+    sac.learn(100)  # collection only (learning_starts): the online data both models train on
+    model = MOORL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        meta_update=False,
+        inner_steps=4,
+        target_entropy=-1.0,  # SAC's -dim(A); MOORL's "auto" is the paper's -dim(A) / 2
+        clipped_double_q=clipped_double_q,
+        entropy_backup=entropy_backup,
+        **common,  # type: ignore[arg-type]
+    )
+    for meta, inner, source in (
+        (model.policy.actor, model.policy.inner_actor, sac.policy.actor),
+        (model.policy.critic, model.policy.inner_critic, sac.policy.critic),
+    ):
+        meta.load_state_dict(source.state_dict())
+        inner.load_state_dict(source.state_dict())
+    with th.no_grad():  # a target unlike the critic, so that a step bootstrapping from the critic would show
+        for param in sac.policy.critic_target.parameters():
+            param.add_(0.1 * th.randn_like(param))
+    model.policy.critic_target.load_state_dict(sac.policy.critic_target.state_dict())
+    model.set_logger(configure(None, []))
+    batches = [sac.replay_buffer.sample(16) for _ in range(4)]
+    sac_batches = iter(batches)
+    sac.replay_buffer.sample = lambda *args, **kwargs: next(sac_batches)  # type: ignore[method-assign]
+    model._sample_batches = lambda n_batches, batch_size, offline: batches  # type: ignore[method-assign]
+    th.manual_seed(1)
+    sac.train(gradient_steps=4, batch_size=16)
+    th.manual_seed(1)
+    model.train(gradient_steps=1, batch_size=16)
+
+    def close(ours: th.nn.Module, theirs: th.nn.Module) -> bool:
+        pairs = zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True)
+        return all(th.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in pairs)
+
+    assert target_options == [(clipped_double_q, entropy_backup)] * 4
+    assert close(model.policy.critic, sac.policy.critic) == (not antmaze_options)
+    if not antmaze_options:
+        assert close(model.policy.actor, sac.policy.actor)
+        assert close(model.policy.critic_target, sac.policy.critic_target)
+        assert model.log_ent_coef is not None and sac.log_ent_coef is not None
+        th.testing.assert_close(model.log_ent_coef, sac.log_ent_coef, rtol=1e-4, atol=1e-7)
+        # the steps moved the weights: the comparison is not between two untouched copies
+        assert not th.allclose(model.log_ent_coef, th.zeros(1))
 
 
 def test_no_meta_update_copies_adapted(pendulum_dataset):
