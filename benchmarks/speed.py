@@ -203,8 +203,8 @@ def main() -> None:
     lines = [
         f"# Speed: MOORL against SB3 SAC and an RLPD-style configuration ({ENV_ID})",
         "",
-        f"Machine: {machine}. Command: `python benchmarks/speed.py --repeats {args.repeats} --threads {args.threads}"
-        f" --device {args.device}`. Medians over {args.repeats} interleaved repeats.",
+        f"Machine: {machine}. Command: `python benchmarks/speed.py --repeats {args.repeats} --timesteps {args.timesteps}"
+        f" --threads {args.threads} --device {args.device}`. Medians over {args.repeats} interleaved repeats.",
         "",
         "| measurement | ms |",
         "| --- | --- |",
