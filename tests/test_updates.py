@@ -344,3 +344,47 @@ def test_meta_optimizer_takes_the_users_flags(pendulum_dataset, meta_optimizer_c
 def test_meta_optimizer_lr_is_refused(pendulum_dataset):
     with pytest.raises(ValueError, match="meta_learning_rate"):
         MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, meta_optimizer_kwargs={"lr": 0.1})
+
+
+@pytest.mark.parametrize("target_update_source", ["inner", "meta"])
+def test_target_critic_tracks_its_source(pendulum_dataset, target_update_source):
+    """
+    With tau = 1 the target critic is its source after an update: the adapted inner critic ("inner", after each
+    inner step) or the meta critic after the meta-update ("meta"). The interval counts inner steps for "inner"
+    and meta-iterations for "meta": K = 4, 3 iterations, interval 2 gives 6 updates and 1.
+    """
+    model = MOORL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        pendulum_dataset,
+        batch_size=8,
+        learning_starts=100,  # learn(10) below only collects: the counters start at 0
+        meta_learning_rate=0.5,  # meta and adapted critics differ after the meta-update
+        tau=1.0,
+        target_update_source=target_update_source,
+        target_update_interval=2,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+    )
+    model.learn(10)
+    assert model._n_updates == model._n_inner_updates == 0
+    calls = []
+    update_target = model._update_target
+
+    def counted_update() -> None:
+        calls.append(1)
+        update_target()
+
+    model._update_target = counted_update  # type: ignore[method-assign]
+    model.train(gradient_steps=3, batch_size=8)
+    assert len(calls) == (6 if target_update_source == "inner" else 1)
+    target = list(model.critic_target.parameters())
+    source = model.inner_critic if target_update_source == "inner" else model.critic
+    other = model.critic if target_update_source == "inner" else model.inner_critic
+    if target_update_source == "meta":
+        # its last update came after iteration 2; iteration 4 updates it from the meta critic as it now is
+        model.train(gradient_steps=1, batch_size=8)
+        assert len(calls) == 2
+    for ours, theirs in zip(target, source.parameters(), strict=True):
+        th.testing.assert_close(ours, theirs)
+    assert any(not th.allclose(ours, theirs) for ours, theirs in zip(target, other.parameters(), strict=True))
