@@ -91,6 +91,44 @@ def test_cell_resumes_where_it_stopped(tiny_task):
     assert crash.meta_steps[:200] + resumed.meta_steps == whole.meta_steps
 
 
+class SettingsRecorder(BaseCallback):
+    """Records what the model trains on at every step (its data and its update), and stops at ``stop_at``."""
+
+    def __init__(self, stop_at: int = 0) -> None:
+        super().__init__()
+        self.stop_at = stop_at
+        self.settings: set[tuple[bool, bool, str]] = set()
+        self.offline_shares: set[float] = set()
+
+    def _on_step(self) -> bool:
+        model = self.model
+        self.settings.add((model.offline_buffer is not None, model.meta_update, model.sampling_mode))
+        if "train/offline_share" in model.logger.name_to_value:
+            self.offline_shares.add(model.logger.name_to_value["train/offline_share"])
+        if model.num_timesteps == self.stop_at:
+            raise Interrupted
+        return True
+
+
+@pytest.mark.parametrize(("method", "settings"), [("sac", (False, False, "pick_buffer")), ("symmetric", (True, False, "symmetric"))])
+def test_baseline_cells_train_as_their_method_says_and_resume(tiny_task, method, settings):
+    """
+    The baselines' cells as closely as MOORL's: `sac` learns online only, `symmetric` from batches half offline
+    (the long grid's pair of `moorl`), no meta-update for either, before and after a resume.
+    """
+    crash = SettingsRecorder(stop_at=230)
+    with pytest.raises(Interrupted):
+        learning.run_cell(TASK, method, 0, checkpoint_freq=100, callback=crash)
+    resumed = SettingsRecorder()
+    result = learning.run_cell(TASK, method, 0, checkpoint_freq=100, callback=resumed)
+    assert crash.settings == resumed.settings == {settings}
+    # the share of offline samples in each train() call: every batch half offline (8 of 16), or no dataset at all
+    assert crash.offline_shares == resumed.offline_shares == ({0.5} if method == "symmetric" else set())
+    assert result["timesteps"] == [50, 100, 150, 200, 250, 300] and result["resumed_at"] == [200]
+    options = {key: value for key, value in learning.METHODS[method].items() if key != "offline"}
+    assert result["uses_offline_data"] == settings[0] and result["options"] == {**SMALL, **options}
+
+
 def test_checkpoints_fall_on_evaluations(tiny_task):
     with pytest.raises(ValueError, match="multiple of eval_freq"):
         learning.run_cell(TASK, "moorl", 0, checkpoint_freq=75)
