@@ -163,7 +163,7 @@ def test_write_dataset_errors():
     episode = hand_made_episodes(1)[0]
     with pytest.raises(ValueError, match="expected 5 entries"):  # T+1 observations expected
         write_dataset("test/e-v0", [dict(episode, observations=episode["observations"][:-1])], None, **spaces)
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match=r"observations: entries have shape \(2,\), the space"):
         write_dataset("test/e-v0", [dict(episode, observations=episode["observations"][:, :2])], None, **spaces)
     with pytest.raises(ValueError, match="same length"):
         write_dataset("test/e-v0", [dict(episode, terminations=episode["terminations"][:-1])], None, **spaces)

@@ -110,7 +110,9 @@ class SettingsRecorder(BaseCallback):
         return True
 
 
-@pytest.mark.parametrize(("method", "settings"), [("sac", (False, False, "pick_buffer")), ("symmetric", (True, False, "symmetric"))])
+@pytest.mark.parametrize(
+    ("method", "settings"), [("sac", (False, False, "pick_buffer")), ("symmetric", (True, False, "symmetric"))]
+)
 def test_baseline_cells_train_as_their_method_says_and_resume(tiny_task, method, settings):
     """
     The baselines' cells as closely as MOORL's: `sac` learns online only, `symmetric` from batches half offline

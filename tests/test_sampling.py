@@ -26,6 +26,34 @@ def marked_dataset(make_dataset, counter_episodes):
     return make_dataset("test/counter/marked-v0", episodes, env.observation_space, env.action_space)
 
 
+# conftest's counter_episodes: lengths, and which episodes end terminated (the others truncated)
+EPISODE_LENGTHS = th.tensor([5, 3, 1, 7, 4])
+EPISODE_TERMINATED = th.tensor([True, False, True, False, True])
+
+
+def _check_rows(batch: Samples, offline: th.Tensor) -> None:
+    """Every row of a batch is one transition, its fields aligned, whatever the mode mixed (issue #14)."""
+    observations, next_observations = batch.observations, batch.next_observations
+    assert isinstance(observations, th.Tensor) and isinstance(next_observations, th.Tensor)
+    actions, rewards, dones = batch.actions[:, 0], batch.rewards[:, 0], batch.dones[:, 0]
+    # offline rows as the dataset holds them: episode e's step t has reward 1000 e + t, action t / 10 - 2 (stored
+    # rescaled from [-2, 2] to [-1, 1]: t / 20 - 1), and is terminal at the last step of a terminated episode
+    episode, t = -1.0 - observations[offline, 0], observations[offline, 1]
+    assert th.equal(next_observations[offline, 0], observations[offline, 0])
+    assert th.equal(next_observations[offline, 1], t + 1)
+    th.testing.assert_close(rewards[offline], 1000.0 * episode + t)
+    th.testing.assert_close(actions[offline], t / 20.0 - 1.0)
+    index = episode.long()
+    terminal = EPISODE_TERMINATED[index] & (t == EPISODE_LENGTHS[index] - 1)
+    assert th.equal(dones[offline], terminal.float())
+    # online rows as CounterEnv gave them: reward -(2 a - 1)^2 of the stored action a (2 a in the env's bounds),
+    # never terminal (its episodes end by truncation), the next observation one step on
+    online = ~offline
+    th.testing.assert_close(rewards[online], -((2.0 * actions[online] - 1.0) ** 2))
+    assert not dones[online].any()
+    assert th.equal(next_observations[online, 1], observations[online, 1] + 1)
+
+
 def _record_inner_batches(model: MOORL) -> list[th.Tensor]:
     """Make ``model`` record, for every inner gradient step, which rows of its batch are offline (True)."""
     recorded: list[th.Tensor] = []
@@ -36,6 +64,7 @@ def _record_inner_batches(model: MOORL) -> list[th.Tensor]:
         offline = batch.observations[:, 0] < 0
         # next observations come from the same transition, so from the same source
         assert th.equal(offline, batch.next_observations[:, 0] < 0)  # type: ignore[index]
+        _check_rows(batch, offline)
         recorded.append(offline)
         inner_step(batch, stats)
 

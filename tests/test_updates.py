@@ -191,10 +191,13 @@ def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, 
 def test_no_meta_update_copies_adapted(pendulum_dataset):
     model = MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, batch_size=8, learning_starts=0, meta_update=False, seed=0)
     model.learn(10)
+    meta_before, _ = _meta_inner(model)
     model.train(gradient_steps=2, batch_size=8)
     meta, inner = _meta_inner(model)
     for m, i in zip(meta, inner, strict=True):
         assert th.equal(m, i)
+    # the meta weights did take the adapted ones: they moved
+    assert any(not th.equal(before, after) for before, after in zip(meta_before, meta, strict=True))
 
 
 def test_inner_steps_count_and_meta_lr_schedule(pendulum_dataset):
