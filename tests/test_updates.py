@@ -124,13 +124,14 @@ def test_meta_iteration_interpolates(pendulum_dataset, meta_lr):
     assert any(not th.allclose(inner, before) for before, inner in zip(meta_before, adapted, strict=True))
 
 
-@pytest.mark.parametrize("antmaze_options", [False, True])
-def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, monkeypatch):
+@pytest.mark.parametrize(("antmaze_options", "n_steps"), [(False, 1), (True, 1), (False, 3)])
+def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, n_steps, monkeypatch):
     """
     The baselines' mechanism (``meta_update=False``, as the benchmark's ``sac`` and ``symmetric``): one train()
     call's K = 4 inner steps are SB3 SAC's 4 gradient steps on the same batches and noise, for the actor, the
-    critics, their targets and the temperature. SAC has no AntMaze options (no clipped double Q, no entropy
-    backup): with them, each target is built with both off, and the critics end elsewhere than SAC's.
+    critics, their targets and the temperature; with n-step returns, on the discounts of SB3's NStepReplayBuffer.
+    SAC has no AntMaze options (no clipped double Q, no entropy backup): with them, each target is built with both
+    off, and the critics end elsewhere than SAC's.
     """
     clipped_double_q = entropy_backup = not antmaze_options
     target_options: list[tuple[bool, bool]] = []
@@ -140,7 +141,9 @@ def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, 
         return soft_bellman_target(*args, **kwargs)
 
     monkeypatch.setattr("sb3_moorl.moorl.moorl.soft_bellman_target", recorded_target)
-    common = dict(batch_size=16, learning_starts=1_000, buffer_size=500, policy_kwargs=dict(net_arch=[16]), seed=0)
+    common = dict(
+        batch_size=16, learning_starts=1_000, buffer_size=500, n_steps=n_steps, policy_kwargs=dict(net_arch=[16]), seed=0
+    )
     sac = SAC("MlpPolicy", "Pendulum-v1", target_entropy=-1.0, **common)  # type: ignore[arg-type]
     sac.learn(100)  # collection only (learning_starts): the online data both models train on
     model = MOORL(
@@ -165,6 +168,8 @@ def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, 
     model.policy.critic_target.load_state_dict(sac.policy.critic_target.state_dict())
     model.set_logger(configure(None, []))
     batches = [sac.replay_buffer.sample(16) for _ in range(4)]
+    # n-step batches: discounts gamma^m, some m < 3 (returns cut at an episode's end), so not a constant gamma^3
+    assert (batches[0].discounts is None) == (n_steps == 1)
     sac_batches = iter(batches)
     sac.replay_buffer.sample = lambda *args, **kwargs: next(sac_batches)  # type: ignore[method-assign]
     model._sample_batches = lambda n_batches, batch_size, offline: batches  # type: ignore[method-assign]
@@ -186,6 +191,17 @@ def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, 
         th.testing.assert_close(model.log_ent_coef, sac.log_ent_coef, rtol=1e-4, atol=1e-7)
         # the steps moved the weights: the comparison is not between two untouched copies
         assert not th.allclose(model.log_ent_coef, th.zeros(1))
+
+
+def test_entropy_defaults_are_the_papers():
+    """Target entropy 'auto' is the paper's -dim(A) / 2 (SAC: -dim(A)); the temperature starts at 1.0, or as set."""
+    model = MOORL("MlpPolicy", "MountainCarContinuous-v0", buffer_size=10, policy_kwargs=dict(net_arch=[8]))
+    assert model.target_entropy == -0.5
+    assert model.log_ent_coef is not None and model.log_ent_coef.exp().item() == pytest.approx(1.0)
+    model = MOORL("MlpPolicy", "MountainCarContinuous-v0", ent_coef="auto_0.1", buffer_size=10)
+    assert model.log_ent_coef is not None and model.log_ent_coef.exp().item() == pytest.approx(0.1)
+    fixed = MOORL("MlpPolicy", "MountainCarContinuous-v0", ent_coef=0.2, buffer_size=10)
+    assert fixed.log_ent_coef is None and fixed.ent_coef_optimizer is None
 
 
 def test_no_meta_update_copies_adapted(pendulum_dataset):
