@@ -31,8 +31,11 @@ EPISODE_LENGTHS = th.tensor([5, 3, 1, 7, 4])
 EPISODE_TERMINATED = th.tensor([True, False, True, False, True])
 
 
-def _check_rows(batch: Samples, offline: th.Tensor) -> None:
-    """Every row of a batch is one transition, its fields aligned, whatever the mode mixed (issue #14)."""
+def _check_rows(batch: Samples, offline: th.Tensor, scale: float = 1.0, shift: float = 0.0) -> None:
+    """
+    Every row of a batch is one transition, its fields aligned, whatever the mode mixed (issue #14); its reward is
+    ``scale * r + shift`` (``reward_scale``, ``reward_shift``).
+    """
     observations, next_observations = batch.observations, batch.next_observations
     assert isinstance(observations, th.Tensor) and isinstance(next_observations, th.Tensor)
     actions, rewards, dones = batch.actions[:, 0], batch.rewards[:, 0], batch.dones[:, 0]
@@ -41,7 +44,7 @@ def _check_rows(batch: Samples, offline: th.Tensor) -> None:
     episode, t = -1.0 - observations[offline, 0], observations[offline, 1]
     assert th.equal(next_observations[offline, 0], observations[offline, 0])
     assert th.equal(next_observations[offline, 1], t + 1)
-    th.testing.assert_close(rewards[offline], 1000.0 * episode + t)
+    th.testing.assert_close(rewards[offline], scale * (1000.0 * episode + t) + shift)
     th.testing.assert_close(actions[offline], t / 20.0 - 1.0)
     index = episode.long()
     terminal = EPISODE_TERMINATED[index] & (t == EPISODE_LENGTHS[index] - 1)
@@ -49,7 +52,7 @@ def _check_rows(batch: Samples, offline: th.Tensor) -> None:
     # online rows as CounterEnv gave them: reward -(2 a - 1)^2 of the stored action a (2 a in the env's bounds),
     # never terminal (its episodes end by truncation), the next observation one step on
     online = ~offline
-    th.testing.assert_close(rewards[online], -((2.0 * actions[online] - 1.0) ** 2))
+    th.testing.assert_close(rewards[online], scale * -((2.0 * actions[online] - 1.0) ** 2) + shift)
     assert not dones[online].any()
     assert th.equal(next_observations[online, 1], observations[online, 1] + 1)
 
@@ -64,7 +67,7 @@ def _record_inner_batches(model: MOORL) -> list[th.Tensor]:
         offline = batch.observations[:, 0] < 0
         # next observations come from the same transition, so from the same source
         assert th.equal(offline, batch.next_observations[:, 0] < 0)  # type: ignore[index]
-        _check_rows(batch, offline)
+        _check_rows(batch, offline, model.reward_scale, model.reward_shift)
         recorded.append(offline)
         inner_step(batch, stats)
 
@@ -130,6 +133,16 @@ def test_pick_buffer_one_source_per_iteration(marked_dataset, inner_steps):
         sources.append(bool(combined[0]))
     # both buffers are picked over 40 iterations (each with chance 0.5)
     assert 0 < sum(sources) < 40
+
+
+@pytest.mark.parametrize("sampling_mode", ["pick_buffer", "symmetric", "offline_then_online"])
+def test_reward_transform_in_every_row(marked_dataset, sampling_mode):
+    """``reward_scale * r + reward_shift`` on one-step batches (PointMaze's -1 shift), offline and online rows alike."""
+    _, recorded = _trained_model(
+        marked_dataset, 16, 4, gradient_steps=6, sampling_mode=sampling_mode, reward_scale=2.0, reward_shift=-1.0
+    )
+    # the rows were checked as they were trained on: both sources came up
+    assert any(bool(offline.any()) for offline in recorded) and any(not bool(offline.all()) for offline in recorded)
 
 
 def test_offline_then_online_order(marked_dataset):
