@@ -115,6 +115,15 @@ def test_action_mismatch(make_dataset, counter_episodes):
         OfflineBuffer.from_minari(dataset, env.observation_space, spaces.Box(-2.0, 2.0, shape=(2,), dtype=np.float32))
 
 
+def test_discrete_action_dataset_is_refused(make_dataset, counter_episodes):
+    env = CounterEnv()
+    for episode in counter_episodes:
+        episode["actions"] = np.zeros(len(episode["rewards"]), dtype=np.int64)
+    dataset = make_dataset("test/counter/discrete-v0", counter_episodes, env.observation_space, spaces.Discrete(3))
+    with pytest.raises(ValueError, match=r"Action space mismatch.*Discrete.*MOORL needs continuous \(Box\) actions"):
+        OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+
+
 def test_dict_keys_mismatch(make_dataset):
     env = GoalEnv()
     dataset = make_dataset("test/goal/keys-v0", rollout_episodes(env, 1), env.observation_space, env.action_space)

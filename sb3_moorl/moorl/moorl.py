@@ -401,8 +401,16 @@ class MOORL(OffPolicyAlgorithm):
             # The paper's initial entropy temperature: 1.0
             init_value = 1.0
             if "_" in self.ent_coef:
-                init_value = float(self.ent_coef.split("_")[1])
-                assert init_value > 0.0, "The initial value of ent_coef must be greater than 0"
+                written = self.ent_coef.split("_", 1)[1]
+                try:
+                    init_value = float(written)
+                except ValueError:
+                    init_value = float("nan")
+                if not init_value > 0.0:
+                    raise ValueError(
+                        f"ent_coef={self.ent_coef!r}: 'auto_<initial temperature>' needs a number above 0 "
+                        "(e.g. 'auto_0.1'); 'auto' starts at the paper's 1.0."
+                    )
             # Optimize the log of the entropy coeff, see https://github.com/rail-berkeley/softlearning/issues/37
             self.log_ent_coef = th.log(th.ones(1, device=self.device) * init_value).requires_grad_(True)
             self.ent_coef_lr_schedule = (
