@@ -145,6 +145,35 @@ def test_reward_transform_in_every_row(marked_dataset, sampling_mode):
     assert any(bool(offline.any()) for offline in recorded) and any(not bool(offline.all()) for offline in recorded)
 
 
+@pytest.mark.parametrize("sampling_mode", ["pick_buffer", "symmetric", "offline_then_online"])
+def test_k_fresh_batches_per_iteration(marked_dataset, sampling_mode):
+    """The K inner steps of a meta-iteration train on K batches drawn afresh, not one batch K times."""
+    model = MOORL(
+        "MlpPolicy",
+        CounterEnv(),
+        offline_dataset=marked_dataset,
+        batch_size=16,
+        learning_starts=30,
+        seed=0,
+        sampling_mode=sampling_mode,
+        meta_learning_rate=0.5,
+        policy_kwargs=dict(net_arch=[8]),
+    )
+    model.learn(40)
+    seen: list[th.Tensor] = []
+    inner_step = model._inner_step
+
+    def recording_inner_step(batch: Samples, stats: dict[str, th.Tensor]) -> None:
+        seen.append(th.cat((batch.observations, batch.actions), dim=1).clone())  # type: ignore[arg-type]
+        inner_step(batch, stats)
+
+    model._inner_step = recording_inner_step  # type: ignore[method-assign]
+    model.train(gradient_steps=3, batch_size=16)
+    for iteration in range(3):
+        batches = seen[4 * iteration : 4 * iteration + 4]
+        assert all(not th.equal(a, b) for i, a in enumerate(batches) for b in batches[i + 1 :])
+
+
 def test_offline_then_online_order(marked_dataset):
     _, recorded = _trained_model(marked_dataset, 16, 4, gradient_steps=3, sampling_mode="offline_then_online")
     for iteration in range(3):
