@@ -135,6 +135,8 @@ def test_unreadable_replay_buffer_file_refused(tmp_path):
     [
         ("MountainCarContinuous-v0", r"observation space Box\(.*\(3,\).* where the model has Box\(.*\(2,\)"),
         ("two_pendulums", r"number of environments 2 where the model has 1"),
+        # the same observations, other action bounds: only the action space differs
+        ("rescaled_actions", r"action space Box\(-2\.0, 2\.0.* where the model has Box\(-1\.0, 1\.0"),
         ("n_step", r"n-step returns \(n_steps, gamma\) \(1, 0\.99\) where the model has \(3, 0\.99\)"),
     ],
 )
@@ -145,6 +147,8 @@ def test_replay_buffer_of_another_environment_refused(other, message, tmp_path):
     filled.save_replay_buffer(tmp_path / "buffer.pkl")
     if other == "n_step":
         model = MOORL("MlpPolicy", "Pendulum-v1", n_steps=3, **COLLECT)
+    elif other == "rescaled_actions":
+        model = MOORL("MlpPolicy", gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0), **COLLECT)
     else:
         model = MOORL("MlpPolicy", "Pendulum-v1" if other == "two_pendulums" else other, **COLLECT)
     own_buffer = model.replay_buffer

@@ -183,6 +183,10 @@ def test_entry_builds(key, tmp_path):
     assert model.inner_steps == entry["inner_steps"] and model.batch_size == entry["batch_size"]
     assert model.clipped_double_q == entry.get("clipped_double_q", True)
     assert model.policy_class is MOORL.policy_aliases[entry["policy"]]
+    # the entry's other plain settings reach the model (AntMaze: entropy_backup, reward_shift)
+    for name in ("entropy_backup", "reward_scale", "reward_shift", "sampling_mode", "offline_ratio", "gamma", "tau"):
+        if name in entry:
+            assert getattr(model, name) == entry[name], (key, name)
 
 
 def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_path):
