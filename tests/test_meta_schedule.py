@@ -4,6 +4,7 @@ import warnings
 
 import pytest
 import torch as th
+from stable_baselines3.common.logger import configure
 
 from sb3_moorl import MOORL
 
@@ -131,8 +132,17 @@ def test_learning_past_the_horizon_warns(pendulum_dataset):
 
 
 def test_train_before_learn_takes_a_full_step(pendulum_dataset):
-    model = _model(pendulum_dataset, learning_starts=0)
+    """train() before any learn() (no horizon yet) is at progress 1: meta step 1, the meta weights become the adapted."""
+    model = _model(pendulum_dataset, learning_starts=0, offline_ratio=1.0)  # the online buffer is still empty
     assert model.meta_step_horizon is None and model._meta_progress_remaining() == 1.0
+    model.set_logger(configure(None, []))
+    before = [param.detach().clone() for param in model.policy.meta_parameters()]
+    model.train(gradient_steps=1, batch_size=8)
+    assert model.meta_optimizer is not None and model.meta_optimizer.param_groups[0]["lr"] == 1.0
+    meta, adapted = model.policy.meta_parameters(), model.policy.inner_parameters()
+    for meta_param, inner_param in zip(meta, adapted, strict=True):
+        th.testing.assert_close(meta_param, inner_param)
+    assert any(not th.equal(old, new) for old, new in zip(before, meta, strict=True))
 
 
 def test_bad_horizon():

@@ -60,7 +60,8 @@ def test_offline_share_logged(pendulum_dataset):
     assert model.logger.name_to_value["train/offline_share"] == 1.0
 
 
-def test_without_dataset_is_online_sac():
+def test_without_dataset_trains_online_only():
+    """MOORL without a dataset: every iteration on the online buffer (the baselines' SAC steps: test_updates.py)."""
     model = MOORL("MlpPolicy", "Pendulum-v1", **SMALL)
     model.learn(60)
     assert model.offline_buffer is None
