@@ -10,7 +10,7 @@ import torch as th
 from conftest import CounterEnv
 
 from sb3_moorl import MOORL
-from sb3_moorl.offline import interleave_samples, split_samples
+from sb3_moorl.offline import concat_samples, interleave_samples, split_samples
 from sb3_moorl.offline.batches import Samples
 
 
@@ -204,3 +204,7 @@ def test_interleave_samples_layout(marked_dataset):
         th.testing.assert_close(batch.actions[:2], offline.actions[2 * k : 2 * k + 2])
     with pytest.raises(ValueError, match="Cannot interleave"):
         interleave_samples(offline, model.replay_buffer.sample(4), 3)
+    n_step_offline = offline._replace(discounts=th.full((6, 1), 0.99))
+    for merge in (lambda a, b: interleave_samples(a, b, 3), concat_samples):
+        with pytest.raises(ValueError, match="Cannot mix n-step samples"):
+            merge(n_step_offline, online)
