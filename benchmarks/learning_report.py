@@ -542,7 +542,13 @@ def _plot(
     output: str,
     studies: Sequence[Study] = (),
 ) -> None:
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError as error:  # results.md is written; only the figures need it
+        raise ImportError(
+            f"The report's figures need matplotlib ({os.path.join(output, 'results.md')} is written): "
+            "pip install -e '.[plots]'"
+        ) from error
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

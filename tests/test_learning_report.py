@@ -5,6 +5,8 @@ import sys
 from types import SimpleNamespace
 from typing import Any
 
+import pytest
+
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
 from learning_report import write_report  # type: ignore[import-not-found]
 
@@ -197,3 +199,12 @@ def test_protocol_check_applies_issue_18_rule_on_each_measure(tmp_path: Any) -> 
     deltas = " | ".join(f"{delta} (too few seeds for an error)" for delta in ("-19.0", "-14.0", "-9.0", "-4.0"))
     assert lookahead_row.endswith(f"| {deltas} |")
     assert f"| b | 0, 1, 2 | {deltas} |" in report
+
+
+def test_report_without_matplotlib_writes_the_tables_and_names_the_extra(tmp_path: Any, monkeypatch: Any) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # `import matplotlib` raises ImportError
+    tasks = {"maze": SimpleNamespace(timesteps=10_000)}
+    cells = [_cell("maze", "moorl", 0, [30.0, 80.0], [2.0, 8.0])]
+    with pytest.raises(ImportError, match=r"figures need matplotlib .*results\.md is written.*pip install -e '\.\[plots\]'"):
+        write_report(cells, tasks, ["symmetric", "moorl"], "maze", ["moorl"], [0], str(tmp_path))
+    assert "Cells done: 1." in (tmp_path / "results.md").read_text()
