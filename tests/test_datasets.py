@@ -169,7 +169,7 @@ def test_write_dataset_errors():
         write_dataset("test/e-v0", [dict(episode, terminations=episode["terminations"][:-1])], None, **spaces)
     early_end = np.zeros(len(episode["rewards"]), dtype=bool)
     early_end[1] = True
-    with pytest.raises(ValueError, match=r"terminated or truncated at step 1 of 4.*split it"):
+    with pytest.raises(ValueError, match=r"Episode 0: The episode is terminated or truncated at step 1 of 4.*split it"):
         write_dataset("test/e-v0", [dict(episode, terminations=early_end)], None, **spaces)
     with pytest.raises(ValueError, match="both"):
         write_dataset("test/e-v0", [episode], None, ref_min_score=0.0, **spaces)

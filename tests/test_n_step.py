@@ -131,6 +131,6 @@ def test_loading_an_n_step_model_does_not_warn_that_n_steps_is_ignored(tmp_path)
         loaded = MOORL.load(tmp_path / "model.zip")
     assert isinstance(loaded.replay_buffer, NStepReplayBuffer)
     assert (loaded.replay_buffer.n_steps, loaded.replay_buffer.gamma) == (3, GAMMA)
-    # where n_steps really is ignored (a custom class without it in its kwargs), SB3's warning stays
-    with pytest.warns(UserWarning, match=r"`n_steps=3` is ignored because a custom `replay_buffer_class`"):
-        MOORL("MlpPolicy", "Pendulum-v1", n_steps=3, replay_buffer_class=NStepReplayBuffer, buffer_size=100)
+    # where n_steps really is ignored (a custom class without it in its kwargs: the buffer's own 3), SB3's warning stays
+    with pytest.warns(UserWarning, match=r"`n_steps=5` is ignored because a custom `replay_buffer_class`"):
+        MOORL("MlpPolicy", "Pendulum-v1", n_steps=5, replay_buffer_class=NStepReplayBuffer, buffer_size=100)

@@ -187,7 +187,9 @@ def test_termination_before_the_last_step_warns_and_is_kept(counter_episodes):
             action_space=env.action_space,
             data_format="hdf5",
         )
-    with pytest.warns(UserWarning, match=r"1 episodes are terminated or truncated.*episode 3, step 2 of 7"):
+    with pytest.warns(
+        UserWarning, match=r"1 episode is terminated or truncated before the last step \(first: episode 3, step 2 of 7\)"
+    ):
         buffer = OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
     # episode 3 starts after 5 + 3 + 1 transitions; its step 2 is terminal, its step 3 is kept, non-terminal
     first = 5 + 3 + 1

@@ -112,8 +112,8 @@ def test_bad_arguments():
         MOORL("MlpPolicy", "Pendulum-v1", offline_ratio=1.5)
     with pytest.raises(ValueError, match="target_update_source must be 'inner' or 'meta'"):
         MOORL("MlpPolicy", "Pendulum-v1", target_update_source="both")  # type: ignore[arg-type]
-    for ent_coef in ("auto_0", "auto_-1", "auto_fast"):
-        with pytest.raises(ValueError, match=r"ent_coef='auto_.*a number above 0 \(e\.g\. 'auto_0\.1'\)"):
+    for ent_coef in ("auto_0", "auto_-1", "auto_fast", "auto_inf"):
+        with pytest.raises(ValueError, match=r"ent_coef='auto_.*a finite number above 0 \(e\.g\. 'auto_0\.1'\)"):
             MOORL("MlpPolicy", "Pendulum-v1", ent_coef=ent_coef)
     with pytest.raises(ValueError, match=r"reward_shift with n-step returns.*gamma < 1"):
         MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="x/y-v0", n_steps=3, gamma=1.0, reward_shift=-1.0)

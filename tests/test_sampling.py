@@ -139,7 +139,7 @@ def test_pick_buffer_one_source_per_iteration(marked_dataset, inner_steps):
 def test_reward_transform_in_every_row(marked_dataset, sampling_mode):
     """``reward_scale * r + reward_shift`` on one-step batches (PointMaze's -1 shift), offline and online rows alike."""
     _, recorded = _trained_model(
-        marked_dataset, 16, 4, gradient_steps=6, sampling_mode=sampling_mode, reward_scale=2.0, reward_shift=-1.0
+        marked_dataset, 16, 4, gradient_steps=20, sampling_mode=sampling_mode, reward_scale=2.0, reward_shift=-1.0
     )
     # the rows were checked as they were trained on: both sources came up
     assert any(bool(offline.any()) for offline in recorded) and any(not bool(offline.all()) for offline in recorded)
@@ -169,8 +169,10 @@ def test_k_fresh_batches_per_iteration(marked_dataset, sampling_mode):
 
     model._inner_step = recording_inner_step  # type: ignore[method-assign]
     model.train(gradient_steps=3, batch_size=16)
+    k = model.inner_steps
+    assert len(seen) == 3 * k and k > 1
     for iteration in range(3):
-        batches = seen[4 * iteration : 4 * iteration + 4]
+        batches = seen[k * iteration : k * (iteration + 1)]
         assert all(not th.equal(a, b) for i, a in enumerate(batches) for b in batches[i + 1 :])
 
 

@@ -7,8 +7,8 @@ import pytest
 import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import configure
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import ConstantSchedule
 
 from sb3_moorl import MOORL
@@ -168,8 +168,11 @@ def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, 
     model.policy.critic_target.load_state_dict(sac.policy.critic_target.state_dict())
     model.set_logger(configure(None, []))
     batches = [sac.replay_buffer.sample(16) for _ in range(4)]
-    # n-step batches: discounts gamma^m, some m < 3 (returns cut at an episode's end), so not a constant gamma^3
+    # n-step batches: discounts gamma^m; here some m < 3 (returns cut at the buffer's last written step), so the
+    # discounts are not one constant that a step could take from gamma
     assert (batches[0].discounts is None) == (n_steps == 1)
+    if n_steps > 1:
+        assert len(th.cat([batch.discounts for batch in batches]).unique()) > 1  # type: ignore[misc]
     sac_batches = iter(batches)
     sac.replay_buffer.sample = lambda *args, **kwargs: next(sac_batches)  # type: ignore[method-assign]
     model._sample_batches = lambda n_batches, batch_size, offline: batches  # type: ignore[method-assign]

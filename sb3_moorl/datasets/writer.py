@@ -156,6 +156,19 @@ def episode_to_buffer(
     )
 
 
+def _episodes_to_buffers(
+    episodes: Iterable[Mapping[str, Any]], observation_space: gym.Space, action_space: gym.Space
+) -> list[EpisodeBuffer]:
+    """``episode_to_buffer`` for every episode; an error names the episode."""
+    buffers = []
+    for index, episode in enumerate(episodes):
+        try:
+            buffers.append(episode_to_buffer(episode, observation_space, action_space))
+        except ValueError as error:
+            raise ValueError(f"Episode {index}: {error}") from error
+    return buffers
+
+
 def write_dataset(
     dataset_id: str,
     episodes: Iterable[Mapping[str, Any]],
@@ -217,7 +230,7 @@ def write_dataset(
         raise ValueError("observation_space and action_space are required when env_id is None")
 
     # Convert (and check) everything before creating the dataset folder
-    buffers = [episode_to_buffer(episode, observation_space, action_space) for episode in episodes]
+    buffers = _episodes_to_buffers(episodes, observation_space, action_space)
     if not buffers:
         raise ValueError("No episodes to write")
     prepare_dataset_id(dataset_id, overwrite=overwrite)
@@ -293,7 +306,9 @@ def combine_datasets(
     Concatenate datasets of the same environment into a new one (as D4RL's medium-expert = medium + expert).
 
     Unlike ``minari.combine_datasets``, the reference scores and the storage settings (format, JPEG encoding)
-    are kept. Image observations are decoded and written again: JPEG-encoded ones take a second lossy pass.
+    are kept. Image observations are decoded and written again: JPEG-encoded ones take a second lossy pass. The
+    episodes go through ``write_dataset``'s checks: one terminated or truncated before its last step (possible in a
+    hand-made source, which training reads with a warning) is refused.
 
     :param dataset_ids: Ids of the local datasets to concatenate, in order
     :param dataset_id: Id of the new dataset

@@ -406,9 +406,9 @@ class MOORL(OffPolicyAlgorithm):
                     init_value = float(written)
                 except ValueError:
                     init_value = float("nan")
-                if not init_value > 0.0:
+                if not (np.isfinite(init_value) and init_value > 0.0):
                     raise ValueError(
-                        f"ent_coef={self.ent_coef!r}: 'auto_<initial temperature>' needs a number above 0 "
+                        f"ent_coef={self.ent_coef!r}: 'auto_<initial temperature>' needs a finite number above 0 "
                         "(e.g. 'auto_0.1'); 'auto' starts at the paper's 1.0."
                     )
             # Optimize the log of the entropy coeff, see https://github.com/rail-berkeley/softlearning/issues/37

@@ -46,7 +46,7 @@ class _DatasetChecker:
         self.problems: list[str] = []
         self.early_ends: list[tuple[int, int, int]] = []  # (episode, first step flagged, length)
 
-    def non_finite(self, name: str, values: np.ndarray, episode_id: int) -> None:
+    def float_values(self, name: str, values: np.ndarray, episode_id: int) -> None:
         """Flag NaN / inf, and finite values that would become inf when stored as float32 (float64 beyond 3.4e38)."""
         if np.issubdtype(values.dtype, np.floating):
             finite = np.isfinite(values)
@@ -97,9 +97,10 @@ class _DatasetChecker:
         if not self.early_ends:
             return
         episode_id, step, length = self.early_ends[0]
+        count = "1 episode is" if len(self.early_ends) == 1 else f"{len(self.early_ends)} episodes are"
         warnings.warn(
-            f"Offline dataset '{self.dataset_id}': {len(self.early_ends)} episodes are terminated or truncated before "
-            f"their last step (first: episode {episode_id}, step {step} of {length}). Those flags are used as "
+            f"Offline dataset '{self.dataset_id}': {count} terminated or truncated before the last step (first: "
+            f"episode {episode_id}, step {step} of {length}). Those flags are used as "
             "written: a termination stops bootstrapping there, a truncation stops n-step returns, and the episode's "
             "later steps are kept. If the flags are wrong, write a corrected dataset.",
             UserWarning,
@@ -248,7 +249,7 @@ class OfflineBuffer:
                     checker.add(f"episode {episode.id}: {len(values)} observations for {length} steps (Minari stores T + 1)")
                     continue
                 name = f"observations{'[' + key + ']' if key else ''}"
-                checker.non_finite(name, values, episode.id)
+                checker.float_values(name, values, episode.id)
                 if transposes[key]:
                     values = np.moveaxis(values, -1, 1)  # (T+1, H, W, C) -> (T+1, C, H, W), as VecTransposeImage
                 elif not isinstance(obs_spaces[key], spaces.Box):
@@ -264,11 +265,12 @@ class OfflineBuffer:
                 step_pos += length
                 continue
             checker.early_end(episode, length)
-            checker.non_finite("actions", episode_actions, episode.id)
-            checker.non_finite("rewards", np.asarray(episode.rewards), episode.id)
+            checker.float_values("actions", episode_actions, episode.id)
+            checker.float_values("rewards", np.asarray(episode.rewards), episode.id)
             checker.actions_in_bounds(episode_actions, low, high, episode.id)
             # Same rescaling as `policy.scale_action` in SB3's off-policy rollout collection
-            actions[step_pos : step_pos + length] = 2.0 * (episode_actions - low) / (high - low) - 1.0
+            with np.errstate(over="ignore"):  # as for observations
+                actions[step_pos : step_pos + length] = 2.0 * (episode_actions - low) / (high - low) - 1.0
             with np.errstate(over="ignore"):  # as for observations
                 rewards[step_pos : step_pos + length, 0] = episode.rewards
             dones[step_pos : step_pos + length, 0] = episode.terminations
