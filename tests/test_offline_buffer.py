@@ -173,20 +173,26 @@ def test_float64_beyond_float32_range_is_an_error(make_dataset, counter_episodes
     assert th.isfinite(buffer.observations).all() and th.isfinite(buffer.rewards).all()  # type: ignore[arg-type]
 
 
-def test_termination_before_the_last_step_warns_and_is_kept(counter_episodes):
-    """A hand-made episode flagged terminal mid-way: a warning names it; the flags are used as written."""
+def _hand_made_counter_dataset(dataset_id: str, episodes: list[dict]) -> minari.MinariDataset:
+    """Episodes written with Minari's own buffers, unchecked (the project's writer refuses malformed episodes)."""
     env = CounterEnv()
-    counter_episodes[3]["terminations"][2] = True  # episode 3 (7 steps) "terminates" at step 2, then goes on
-    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(counter_episodes)]
+    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(episodes)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Minari's reminders of unset metadata
-        dataset = minari.create_dataset_from_buffers(
-            "test/counter/early-end-v0",
+        return minari.create_dataset_from_buffers(
+            dataset_id,
             buffers,
             observation_space=env.observation_space,
             action_space=env.action_space,
             data_format="hdf5",
         )
+
+
+def test_termination_before_the_last_step_warns_and_is_kept(counter_episodes):
+    """A hand-made episode flagged terminal mid-way: a warning names it; the flags are used as written."""
+    env = CounterEnv()
+    counter_episodes[3]["terminations"][2] = True  # episode 3 (7 steps) "terminates" at step 2, then goes on
+    dataset = _hand_made_counter_dataset("test/counter/early-end-v0", counter_episodes)
     with pytest.warns(
         UserWarning, match=r"1 episode is terminated or truncated before the last step \(first: episode 3, step 2 of 7\)"
     ):
@@ -237,17 +243,7 @@ def test_per_step_arrays_of_another_length_are_named(counter_episodes):
     env = CounterEnv()
     counter_episodes[1]["actions"] = counter_episodes[1]["actions"][:-1]
     counter_episodes[3]["terminations"] = np.zeros(8, dtype=bool)
-    # Minari's own buffers (the project's writer refuses such episodes)
-    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(counter_episodes)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # Minari's reminders of unset metadata
-        dataset = minari.create_dataset_from_buffers(
-            "test/counter/lengths-v0",
-            buffers,
-            observation_space=env.observation_space,
-            action_space=env.action_space,
-            data_format="hdf5",
-        )
+    dataset = _hand_made_counter_dataset("test/counter/lengths-v0", counter_episodes)
     with pytest.raises(
         ValueError, match=r"(?s)episode 1: 2 actions for 3 rewards.*episode 3: 8 terminations for 7 rewards.*never changes"
     ):
