@@ -269,8 +269,9 @@ def _cpus(cells: Sequence[dict[str, Any]]) -> str:
     return ", ".join(sorted({_cpu(cell) for cell in cells})) or "none"
 
 
-def _score_at(cell: dict[str, Any], step: int) -> float | None:
-    return cell["normalized_score"][cell["timesteps"].index(step)] if step in cell["timesteps"] else None
+def _values_at(cells: Sequence[dict[str, Any]], step: int, key: str = "normalized_score") -> list[float]:
+    """Each cell's ``key`` (score or Q) at its evaluation of ``step``, for the cells that have one."""
+    return [cell[key][cell["timesteps"].index(step)] for cell in cells if step in cell["timesteps"]]
 
 
 def _delta_se(first: Sequence[float], second: Sequence[float]) -> tuple[float, float]:
@@ -354,8 +355,7 @@ def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]
             base_paired = _common_seeds(study, by_key, base, method, reference)
 
             def at_30k(name: str, task: str = task, paired: Sequence[int] = paired) -> list[float]:
-                values = [_score_at(cell, 30_000) for cell in _study_cells(study, by_key, task, name, paired)]
-                return [value for value in values if value is not None]
+                return _values_at(_study_cells(study, by_key, task, name, paired), 30_000)
 
             def base_finals(name: str, base: str = base, paired: Sequence[int] = base_paired) -> list[float]:
                 return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, base, name, paired)]
@@ -400,8 +400,7 @@ def _steadiness_lines(
     for task in study.tasks:
         for name in (method, reference):
             group = _study_cells(study, by_key, task, name)
-            q_30k = [cell["q_value"][cell["timesteps"].index(30_000)] for cell in group if 30_000 in cell["timesteps"]]
-            score_30k = [score for score in (_score_at(cell, 30_000) for cell in group) if score is not None]
+            q_30k, score_30k = _values_at(group, 30_000, "q_value"), _values_at(group, 30_000)
             ahead, delta_lowest, delta_mean = "—", "—", "—"
             if name == method:
                 paired = _common_seeds(study, by_key, task, method, reference)
