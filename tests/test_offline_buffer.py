@@ -1,5 +1,7 @@
 """From a Minari dataset to training tensors: alignment of every transition, layouts, and errors on bad data."""
 
+import json
+import os
 import warnings
 
 import minari
@@ -7,7 +9,7 @@ import minari.storage.hosting
 import numpy as np
 import pytest
 import torch as th
-from conftest import CounterEnv, GoalEnv, ImageEnv, rollout_episodes
+from conftest import CounterEnv, GoalEnv, ImageEnv, dataset_path, rollout_episodes
 from gymnasium import spaces
 from minari.data_collector import EpisodeBuffer
 from stable_baselines3.common.vec_env import VecTransposeImage
@@ -247,4 +249,37 @@ def test_per_step_arrays_of_another_length_are_named(counter_episodes):
     with pytest.raises(
         ValueError, match=r"(?s)episode 1: 2 actions for 3 rewards.*episode 3: 8 terminations for 7 rewards.*never changes"
     ):
+        OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+
+
+def test_a_subset_with_no_episodes_names_the_filter(make_dataset, counter_episodes):
+    env = CounterEnv()
+    dataset = make_dataset("test/counter/empty-v0", counter_episodes, env.observation_space, env.action_space)
+    empty = dataset.filter_episodes(lambda episode: episode.rewards.sum() > 1e9)
+    assert empty.total_episodes == 0
+    with pytest.raises(ValueError, match=r"'test/counter/empty-v0' has no transitions \(0 episodes\).*filter_episodes"):
+        OfflineBuffer.from_minari(empty, env.observation_space, env.action_space)
+    with pytest.raises(ValueError, match=r"has no transitions"):
+        MOORL("MlpPolicy", env, offline_dataset=empty, learning_starts=0).learn(1)
+
+
+@pytest.mark.parametrize("offset", [-1, 1])
+def test_metadata_step_count_that_disagrees_with_the_episodes(make_dataset, counter_episodes, offset):
+    """A copy whose metadata.json says one step fewer or more than its episodes hold: an error, never a short buffer."""
+    env = CounterEnv()
+    dataset_id = "test/counter/metadata-v0"
+    n_steps = make_dataset(dataset_id, counter_episodes, env.observation_space, env.action_space).total_steps
+    metadata_file = os.path.join(dataset_path(dataset_id), "data", "metadata.json")
+    with open(metadata_file) as file:
+        metadata = json.load(file)
+    metadata["total_steps"] = n_steps + offset
+    with open(metadata_file, "w") as file:
+        json.dump(metadata, file)
+    dataset = minari.load_dataset(dataset_id)
+    assert dataset.total_steps == n_steps + offset
+    if offset < 0:
+        said = f"holds more steps than its metadata says \\({n_steps - 1}\\)"
+    else:
+        said = f"holds {n_steps} steps, its metadata says {n_steps + 1}"
+    with pytest.raises(ValueError, match=rf"'{dataset_id}' {said}\. Its files disagree.*minari download {dataset_id}"):
         OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)

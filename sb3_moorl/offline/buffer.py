@@ -18,6 +18,14 @@ from sb3_moorl.offline.loading import check_action_space, check_observation_spac
 ACTION_BOUND_TOLERANCE = 1e-5
 
 
+def _inconsistent_files(dataset_id: str) -> str:
+    """The fix for a dataset whose episodes and metadata disagree on its step count."""
+    return (
+        "Its files disagree: the copy may be incomplete or edited by hand. Download it again "
+        f"(`minari download {dataset_id}`) or rebuild it."
+    )
+
+
 def _storage_dtype(space: spaces.Space) -> np.dtype:
     # Float observations are held as float32 (issue #2); integer ones (uint8 images, Discrete, MultiDiscrete,
     # MultiBinary) keep their dtype, as SB3's replay buffers store them (its policies one-hot / cast them)
@@ -217,7 +225,11 @@ class OfflineBuffer:
 
         n_transitions, n_episodes = int(dataset.total_steps), int(dataset.total_episodes)
         if n_transitions == 0:
-            raise ValueError(f"Offline dataset '{dataset_id}' has no transitions.")
+            raise ValueError(
+                f"Offline dataset '{dataset_id}' has no transitions ({n_episodes} episodes). Pass a dataset with at "
+                "least one step; for a subset (`dataset.filter_episodes`, `minari.split_dataset`), check that it "
+                "keeps some episodes."
+            )
         n_obs = n_transitions + n_episodes
         is_dict = isinstance(observation_space, spaces.Dict)
         # Box observations are handled as a Dict with one key, ""
@@ -243,7 +255,10 @@ class OfflineBuffer:
             length = len(episode.rewards)
             episode_obs: dict[str, Any] = episode.observations if is_dict else {"": episode.observations}
             if step_pos + length > n_transitions or obs_pos + length + 1 > n_obs:
-                raise ValueError(f"Offline dataset '{dataset_id}' holds more steps than its metadata says ({n_transitions}).")
+                raise ValueError(
+                    f"Offline dataset '{dataset_id}' holds more steps than its metadata says ({n_transitions}). "
+                    + _inconsistent_files(dataset_id)
+                )
             for key, values in episode_obs.items():
                 if len(values) != length + 1:
                     checker.add(f"episode {episode.id}: {len(values)} observations for {length} steps (Minari stores T + 1)")
@@ -284,7 +299,10 @@ class OfflineBuffer:
         checker.raise_if_any()
         checker.warn_early_ends()
         if step_pos != n_transitions:
-            raise ValueError(f"Offline dataset '{dataset_id}' holds {step_pos} steps, its metadata says {n_transitions}.")
+            raise ValueError(
+                f"Offline dataset '{dataset_id}' holds {step_pos} steps, its metadata says {n_transitions}. "
+                + _inconsistent_files(dataset_id)
+            )
 
         def to_tensor(array: np.ndarray) -> th.Tensor:
             # as_tensor shares memory with numpy on the CPU: no second copy
