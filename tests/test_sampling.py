@@ -57,6 +57,35 @@ def _check_rows(batch: Samples, offline: th.Tensor, scale: float = 1.0, shift: f
     assert th.equal(next_observations[online, 1], observations[online, 1] + 1)
 
 
+def _check_n_step_rows(batch: Samples, offline: th.Tensor, n_steps: int, gamma: float) -> None:
+    """
+    Every row of an n-step batch is one n-step return from its own source, with the discount of its own length,
+    whatever the mode mixed: k = min(n, steps left in the episode) steps, reward sum_j gamma^j r_(t+j), discount
+    gamma^k, terminal only where the k steps reach a termination (SB3's ``NStepReplayBuffer``).
+    """
+    observations, next_observations = batch.observations, batch.next_observations
+    assert isinstance(observations, th.Tensor) and isinstance(next_observations, th.Tensor)
+    assert batch.discounts is not None
+    rewards, dones, discounts = batch.rewards[:, 0], batch.dones[:, 0], batch.discounts[:, 0]
+    t = observations[:, 1]
+    k = next_observations[:, 1] - t  # the return's length, read from the observations' step counters
+    assert th.equal(next_observations[:, 0], observations[:, 0])  # the same episode
+    th.testing.assert_close(discounts, gamma**k)
+    # offline rows: episode e's steps have rewards 1000 e + t, so the return is known in closed form
+    episode = (-1.0 - observations[offline, 0]).long()
+    steps_left = EPISODE_LENGTHS[episode] - t[offline]
+    assert th.equal(k[offline], th.clamp(steps_left, max=n_steps).float())
+    j = th.arange(n_steps, dtype=th.float32)
+    within = j[None, :] < k[offline, None]
+    step_rewards = 1000.0 * episode[:, None].float() + t[offline, None] + j[None, :]
+    th.testing.assert_close(rewards[offline], (within * gamma**j * step_rewards).sum(dim=1))
+    assert th.equal(dones[offline], (EPISODE_TERMINATED[episode] & (k[offline] == steps_left)).float())
+    # online rows: CounterEnv's episodes are truncated at 20 steps, so never terminal
+    online = ~offline
+    assert th.equal(k[online], th.clamp(CounterEnv().max_steps - t[online], max=n_steps))
+    assert not dones[online].any()
+
+
 def _record_inner_batches(model: MOORL) -> list[th.Tensor]:
     """Make ``model`` record, for every inner gradient step, which rows of its batch are offline (True)."""
     recorded: list[th.Tensor] = []
@@ -67,7 +96,10 @@ def _record_inner_batches(model: MOORL) -> list[th.Tensor]:
         offline = batch.observations[:, 0] < 0
         # next observations come from the same transition, so from the same source
         assert th.equal(offline, batch.next_observations[:, 0] < 0)  # type: ignore[index]
-        _check_rows(batch, offline, model.reward_scale, model.reward_shift)
+        if model.n_steps > 1:
+            _check_n_step_rows(batch, offline, model.n_steps, model.gamma)
+        else:
+            _check_rows(batch, offline, model.reward_scale, model.reward_shift)
         recorded.append(offline)
         inner_step(batch, stats)
 
@@ -141,6 +173,14 @@ def test_reward_transform_in_every_row(marked_dataset, sampling_mode):
     _, recorded = _trained_model(
         marked_dataset, 16, 4, gradient_steps=20, sampling_mode=sampling_mode, reward_scale=2.0, reward_shift=-1.0
     )
+    # the rows were checked as they were trained on: both sources came up
+    assert any(bool(offline.any()) for offline in recorded) and any(not bool(offline.all()) for offline in recorded)
+
+
+@pytest.mark.parametrize("sampling_mode", ["pick_buffer", "symmetric", "offline_then_online"])
+def test_n_step_rows_in_every_batch(marked_dataset, sampling_mode):
+    """n-step returns and their discounts stay aligned row by row where offline and online rows are mixed."""
+    _, recorded = _trained_model(marked_dataset, 16, 4, gradient_steps=20, sampling_mode=sampling_mode, n_steps=3, gamma=0.9)
     # the rows were checked as they were trained on: both sources came up
     assert any(bool(offline.any()) for offline in recorded) and any(not bool(offline.all()) for offline in recorded)
 
