@@ -10,6 +10,7 @@ from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -231,3 +232,17 @@ def test_actor_optimizer_as_in_sac(pendulum_dataset, algorithm):
     model.train(gradient_steps=2, batch_size=16)
     assert all(th.equal(before, after) for before, after in zip(actor, _weights(model.actor), strict=True))
     assert any(not th.equal(before, after) for before, after in zip(critic, _weights(model.critic), strict=True))
+
+
+def test_the_callers_kwargs_dicts_are_not_changed():
+    """SB3 adds `use_sde`, `n_steps` and `gamma` to the dicts it keeps; a dict reused for another model stays as written."""
+    policy_kwargs = dict(net_arch=[8])
+    replay_buffer_kwargs = dict(handle_timeout_termination=True)
+    n_step = MOORL(
+        "MlpPolicy", "Pendulum-v1", n_steps=3, policy_kwargs=policy_kwargs, replay_buffer_kwargs=replay_buffer_kwargs
+    )
+    assert n_step.policy_kwargs["use_sde"] is False and n_step.replay_buffer_kwargs["n_steps"] == 3
+    assert policy_kwargs == dict(net_arch=[8]) and replay_buffer_kwargs == dict(handle_timeout_termination=True)
+    # the same dicts build a one-step model: SB3's ReplayBuffer would refuse `n_steps`
+    one_step = MOORL("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs, replay_buffer_kwargs=replay_buffer_kwargs)
+    assert type(one_step.replay_buffer) is ReplayBuffer
