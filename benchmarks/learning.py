@@ -40,6 +40,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
+from machine import cpu_model
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_RESULTS = os.path.join(HERE, "results", "learning")
 RESULTS, CELLS = DEFAULT_RESULTS, os.path.join(DEFAULT_RESULTS, "cells")
@@ -231,14 +233,6 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as file:
-            return next(line.split(":", 1)[1].strip() for line in file if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
-
-
 def checkpoint_folder(task: str, method: str, seed: int) -> str:
     return os.path.join(RESULTS, "checkpoints", cell_name(task, method, seed))
 
@@ -425,7 +419,7 @@ def run_cell(
             "python": platform.python_version(),
         },
         # the same seed gives other episodes on another CPU (docs/datasets.md): the machine is part of the result
-        "machine": {"cpu": _cpu_model(), "torch_cpu_capability": th.backends.cpu.get_cpu_capability()},
+        "machine": {"cpu": cpu_model(), "torch_cpu_capability": th.backends.cpu.get_cpu_capability()},
     }
     os.makedirs(CELLS, exist_ok=True)
     path = cell_path(task_name, method, seed)

@@ -13,6 +13,8 @@ import platform
 import time
 from typing import Any
 
+from machine import cpu_model
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_STORE = os.path.join(HERE, ".minari")
 MODES: tuple[Any, ...] = ("symmetric", "offline_then_online", "pick_buffer")
@@ -56,7 +58,7 @@ def main() -> None:
         "# Sampling cost per meta-iteration (K = 4 batches of 256, Hopper-v5, local/hopper/medium-v0)",
         "",
         f"`python benchmarks/sampling.py --repeats {args.repeats} --calls {args.calls}`; median of interleaved repeats, "
-        f"torch {th.__version__}, 1 thread, {platform.machine()}.",
+        f"torch {th.__version__}, 1 thread, {cpu_model()} ({platform.machine()}).",
         "",
         "| sampling_mode | ms per meta-iteration | ratio to offline_then_online |",
         "| --- | --- | --- |",

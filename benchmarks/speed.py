@@ -37,6 +37,8 @@ from stable_baselines3.common.logger import configure
 from torch import nn
 from torch.nn import functional as F
 
+from machine import cpu_model
+
 import sb3_moorl.moorl.moorl as moorl_module
 from sb3_moorl import MOORL
 from sb3_moorl.datasets import dataset_exists, write_dataset
@@ -74,9 +76,12 @@ def build_dataset() -> None:
 
 def make_models(device: str) -> dict[str, BaseAlgorithm]:
     common: dict[str, Any] = dict(batch_size=256, learning_starts=0, seed=0, device=device)
+    # The paper's 300K-step horizon: the pre-fill's learn() call would otherwise set the meta step's horizon to
+    # PREFILL, and the timed calls would all run past it at step size 0 (the same work, with a warning each)
+    paper_horizon: dict[str, Any] = dict(meta_horizon=300_000)
     models: dict[str, BaseAlgorithm] = {
         "sac": SAC("MlpPolicy", ENV_ID, **common),
-        "moorl": MOORL("MlpPolicy", ENV_ID, offline_dataset=DATASET_ID, **common),
+        "moorl": MOORL("MlpPolicy", ENV_ID, offline_dataset=DATASET_ID, **paper_horizon, **common),
         "rlpd": MOORL(
             "MlpPolicy",
             ENV_ID,
@@ -190,7 +195,7 @@ def main() -> None:
     ratio_median = {key: statistics.median(values) for key, values in ratios.items()}
     profile = profile_moorl(models["moorl"], 4 * args.timesteps)  # type: ignore[arg-type]
 
-    device_name = th.cuda.get_device_name() if args.device.startswith("cuda") else platform.processor() or platform.machine()
+    device_name = th.cuda.get_device_name() if args.device.startswith("cuda") else f"{cpu_model()} ({platform.machine()})"
     machine = (
         f"{device_name}, {os.cpu_count()} cores, torch {th.__version__}, {args.threads} torch thread(s), device {args.device}"
     )
