@@ -393,6 +393,26 @@ def test_cli(capsys, sac_pendulum):
 FAST_CLI = ["--ref-random-episodes", "2", "--ref-episodes", "1", "--no-progress", "--quiet"]
 
 
+def test_a_relative_store_is_written_and_summarised(capsys, monkeypatch, tmp_path):
+    """Minari 0.5.4 joins a relative store's dataset folder to itself in `get_size`: writing and `info` still work."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "store")
+    write_dataset("test/relative/random-v0", hand_made_episodes(), "Pendulum-v1")
+    assert os.environ["MINARI_DATASETS_PATH"] == str(tmp_path / "store")
+    assert (tmp_path / "store" / "test" / "relative" / "random-v0" / "data" / "main_data.hdf5").is_file()
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "store")  # a later process, as relative as the first
+    main(["info", "test/relative/random-v0", "--json"])
+    (summary,) = json.loads(capsys.readouterr().out)
+    assert summary["n_steps"] == 4 + 5 + 6 and summary["size_mb"] > 0
+
+
+def test_info_of_a_missing_dataset_names_the_ways_to_get_it(capsys):
+    with pytest.raises(SystemExit) as error:
+        main(["info", "test/nowhere/missing-v0"])
+    assert error.value.code == 2
+    assert "minari download test/nowhere/missing-v0" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_build_script_applies_pins(sac_pendulum, tmp_path):
     """build_datasets.sh gives a dataset its PINS entry's arguments (the learning benchmark's reference scores)."""

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import pathlib
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -11,6 +13,7 @@ import numpy as np
 
 from sb3_moorl.datasets.scoring import normalized_score, read_reference_scores
 from sb3_moorl.datasets.writer import COLLECTION_METADATA_KEY
+from sb3_moorl.offline.loading import load_minari_dataset
 
 # Entries of the collection metadata that are too long for the summary's "made with" line
 _NOT_SUMMARISED = ("cut_episodes", "calibration", "sources", "target", "training")
@@ -75,6 +78,11 @@ class DatasetSummary:
         return "\n".join(lines)
 
 
+def _size_mb(folder: os.PathLike | str) -> float:
+    # Not `MinariStorage.get_size`: Minari 0.5.4 joins a relative folder to itself there (a relative store)
+    return sum(path.stat().st_size for path in pathlib.Path(folder).rglob("*") if path.is_file()) / 1e6
+
+
 def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
     """
     Summarise a dataset: episodes, steps, mean return, normalised score, success rate and size.
@@ -85,7 +93,7 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
     :return: The summary
     """
     if isinstance(dataset, str):
-        dataset = minari.load_dataset(dataset)
+        dataset = load_minari_dataset(dataset)
     metadata = dataset.storage.metadata
     collection = dict(metadata.get(COLLECTION_METADATA_KEY) or {})
     cut = set(collection.get("cut_episodes", []))
@@ -114,7 +122,7 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
         ref_max_score=None if ref_scores is None else ref_scores[1],
         normalized_score=score,
         success_rate=float(np.mean(successes)) if successes else None,
-        size_mb=float(dataset.storage.get_size()),
+        size_mb=_size_mb(dataset.storage.data_path),
         collection=collection,
         target_normalized_score=target.get("normalized_score"),
         reached_normalized_score=target.get("reached_normalized_score"),

@@ -16,7 +16,7 @@ from minari.storage.datasets_root_dir import get_dataset_path
 
 from sb3_moorl.datasets.envs import ensure_env_registered
 from sb3_moorl.datasets.scoring import read_reference_scores
-from sb3_moorl.datasets.store import minari_store
+from sb3_moorl.datasets.store import make_minari_store_absolute, minari_store
 
 # Warnings Minari emits for optional metadata left unset
 _MINARI_NONE_WARNINGS = r"`(code_permalink|author|author_email|algorithm_name|description|eval_env)` is set to None"
@@ -217,6 +217,7 @@ def write_dataset(
     """
     if (ref_min_score is None) != (ref_max_score is None):
         raise ValueError("Give both ref_min_score and ref_max_score, or neither")
+    make_minari_store_absolute()  # Minari cannot write into a relative store
     if isinstance(env_id, str):
         ensure_env_registered(env_id)
     elif isinstance(eval_env, str):
