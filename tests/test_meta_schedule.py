@@ -148,3 +148,31 @@ def test_train_before_learn_takes_a_full_step(pendulum_dataset):
 def test_bad_horizon():
     with pytest.raises(ValueError, match="meta_horizon"):
         MOORL("MlpPolicy", "Pendulum-v1", meta_horizon=0)
+
+
+def test_the_zero_step_warning_comes_once_per_learn_call(pendulum_dataset):
+    """A continuation past the horizon (RL Zoo's -i) warns once, not at each of its train() calls."""
+    model = _model(pendulum_dataset)
+    model.learn(N)
+    for _ in range(2):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model.learn(N, reset_num_timesteps=False)
+        messages = [str(warning.message) for warning in caught if "meta step size is 0" in str(warning.message)]
+        assert len(messages) == 1 and "Warned once per learn() call" in messages[0]
+
+
+def test_the_zero_step_warning_names_what_still_moves(pendulum_dataset):
+    """With the critic alone meta-updated, a zero step leaves the critic as it is; the actor takes the adapted weights."""
+    model = _model(pendulum_dataset, meta_update_networks="critic")
+    model.learn(N)
+    actor, critic = model.policy.actor, model.policy.critic
+    actor_before = [param.detach().clone() for param in actor.parameters()]
+    critic_before = [param.detach().clone() for param in critic.parameters()]
+    with pytest.warns(UserWarning, match=r"leaves the critic \(the actor still takes the adapted weights\) unchanged"):
+        model.train(gradient_steps=2, batch_size=8)
+    assert all(th.equal(a, b) for a, b in zip(critic_before, critic.parameters(), strict=True))
+    assert any(not th.equal(a, b) for a, b in zip(actor_before, actor.parameters(), strict=True))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # said once, until the next learn() call
+        model.train(gradient_steps=1, batch_size=8)

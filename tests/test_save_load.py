@@ -8,7 +8,6 @@ import pytest
 import torch as th
 from conftest import dataset_path
 from stable_baselines3 import SAC
-from stable_baselines3.common.logger import configure
 
 from sb3_moorl import MOORL
 
@@ -149,10 +148,15 @@ def test_train_after_load_uses_the_offline_data(pendulum_dataset, tmp_path):
     loaded = MOORL.load(tmp_path / "moorl", env=model.get_env())
     loaded.load_replay_buffer(tmp_path / "buffer")
     assert loaded.offline_buffer is None  # load() never reads the dataset
-    loaded.set_logger(configure(str(tmp_path / "log"), ["csv"]))  # train() outside learn() needs a logger (SB3)
+    loaded.meta_horizon = 100  # train on past the first run's 40 steps
     sources: list[str] = []
     replay_sample = loaded.replay_buffer.sample  # type: ignore[union-attr]
     loaded.replay_buffer.sample = lambda *args, **kwargs: sources.append("online") or replay_sample(*args, **kwargs)  # type: ignore[union-attr,method-assign,func-returns-value]
     loaded.train(gradient_steps=3, batch_size=8)
     assert loaded.offline_buffer is not None and loaded.offline_buffer.size == 600
     assert sources == []  # offline_ratio=1: every iteration drew from the dataset, none from the replay buffer
+    # SB3 has no logger before learn(): train() recorded into one that writes nothing, and learn() makes its own
+    assert loaded.logger.name_to_value["train/offline_share"] == 1.0 and loaded.logger.output_formats == []
+    loaded.tensorboard_log = str(tmp_path / "tb")
+    loaded.learn(10, reset_num_timesteps=False)
+    assert any(output.__class__.__name__ == "TensorBoardOutputFormat" for output in loaded.logger.output_formats)

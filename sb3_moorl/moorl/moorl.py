@@ -10,6 +10,7 @@ from gymnasium import spaces
 from minari import MinariDataset
 from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
@@ -317,6 +318,7 @@ class MOORL(OffPolicyAlgorithm):
         # The total of the run's first learn() call, the horizon when meta_horizon is None (issue #14)
         self._first_learn_total: int | None = None
         self._in_learn = False
+        self._warned_zero_meta_step = False  # once per learn() call, not once per train()
         self.meta_optimizer_class = meta_optimizer_class
         self.meta_optimizer_kwargs = {} if meta_optimizer_kwargs is None else meta_optimizer_kwargs
         self.meta_optimizer: th.optim.Optimizer | None = None
@@ -530,6 +532,7 @@ class MOORL(OffPolicyAlgorithm):
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
         self._setup_offline_buffer()
+        self._warned_zero_meta_step = False
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -690,19 +693,26 @@ class MOORL(OffPolicyAlgorithm):
     def _warn_if_meta_step_is_zero(self, meta_lr: float) -> None:
         # The last train() of the horizon runs at the anneal's end value, 0 by default: that is the schedule. Warn
         # where a zero step would go unnoticed: train() outside learn(), or a learn() call that runs past the horizon.
-        if not self.meta_update or meta_lr != 0.0:
+        if not self.meta_update or meta_lr != 0.0 or getattr(self, "_warned_zero_meta_step", False):
             return
         horizon = self.meta_step_horizon
         # Inside a learn() call that ends at the horizon, a last rollout may overshoot it (train_freq in episodes)
         if self._in_learn and horizon is not None and self._total_timesteps <= horizon:
             return
+        unchanged = {
+            "actor_critic": "the actor and critic",
+            "critic": "the critic (the actor still takes the adapted weights)",
+            "actor": "the actor (the critic still takes the adapted weights)",
+        }[self.meta_update_networks]
+        when = "per learn() call" if self._in_learn else "until the next learn() call"
         warnings.warn(
             f"MOORL's meta step size is 0 (num_timesteps={self.num_timesteps}, meta step horizon={horizon}): "
-            "train() leaves the actor and critic unchanged. To train on, set a longer horizon "
+            f"train() leaves {unchanged} unchanged. To train on, set a longer horizon "
             "(`model.meta_horizon = <total environment steps of the run>`; RL Zoo: `-params meta_horizon:N`) "
-            "or a constant `meta_learning_rate`.",
+            f"or a constant `meta_learning_rate`. Warned once {when}.",
             stacklevel=3,
         )
+        self._warned_zero_meta_step = True
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
@@ -711,7 +721,9 @@ class MOORL(OffPolicyAlgorithm):
         The meta step size is ``meta_learning_rate`` at the meta progress ``1 - num_timesteps / horizon``, also when
         ``train()`` is called outside ``learn()`` (the step of the model's current ``num_timesteps``; 1 before any
         ``learn()``). Where that step is 0, the meta weights do not move, and a warning says so. A model that has
-        an offline dataset but has not read it yet (after ``load()``) reads it first, as ``learn()`` would.
+        an offline dataset but has not read it yet (after ``load()``) reads it first, as ``learn()`` would; one
+        that has no logger yet (after ``load()``, before any ``learn()``) records into one that writes nothing,
+        unless ``set_logger()`` gave it one.
 
         :param gradient_steps: number of meta-iterations
         :param batch_size: batch size of each inner SAC step
@@ -719,6 +731,9 @@ class MOORL(OffPolicyAlgorithm):
         assert self.meta_optimizer is not None
         # Outside learn() (a loaded model's train()), the dataset is read here: never a silent online-only step
         self._setup_offline_buffer()
+        if not hasattr(self, "_logger"):
+            # SB3 makes its logger in learn(). Not through set_logger(): the next learn() still makes its own
+            self._logger = Logger(folder=None, output_formats=[])
         self.policy.set_training_mode(True)
         inner_optimizers = [self.inner_actor.optimizer, self.inner_critic.optimizer]
         if self.ent_coef_optimizer is not None and self.ent_coef_learning_rate is None:
@@ -909,6 +924,7 @@ class MOORL(OffPolicyAlgorithm):
             "_meta_buffers",
             "_inner_buffers",
             "_in_learn",
+            "_warned_zero_meta_step",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -43,7 +43,8 @@ class MOORLPolicy(SACPolicy):
     Policy for MOORL: the networks of SAC's policy, twice.
 
     - ``actor``, ``critic``: the *meta* parameters (phi_meta, theta_meta). They act (``predict``), are
-      saved, and are moved only by the Reptile meta-update.
+      saved, and are moved by the Reptile meta-update only; a network that MOORL's ``meta_update_networks``
+      leaves out (or both, with ``meta_update=False``) takes the adapted weights instead.
     - ``inner_actor``, ``inner_critic``: the *inner* (fast) parameters. Each meta-iteration copies the meta
       weights into them and takes K SAC gradient steps with their optimizers (``inner_actor.optimizer``,
       ``inner_critic.optimizer``, Adam at the SAC learning rate). ``actor.optimizer`` and ``critic.optimizer``
