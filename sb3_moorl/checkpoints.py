@@ -25,6 +25,14 @@ LATEST = "latest"
 STATE = "state.json"
 
 
+def _latest_name(folder: str) -> str | None:
+    pointer = os.path.join(folder, LATEST)
+    if not os.path.exists(pointer):
+        return None
+    with open(pointer) as file:
+        return file.read().strip()
+
+
 def read_checkpoint(folder: str) -> dict[str, Any] | None:
     """
     Read the latest complete checkpoint of a folder.
@@ -32,11 +40,10 @@ def read_checkpoint(folder: str) -> dict[str, Any] | None:
     :param folder: The checkpoint folder
     :return: Its ``state.json``, with ``path`` (the checkpoint's own folder) added; None if there is none
     """
-    pointer = os.path.join(folder, LATEST)
-    if not os.path.exists(pointer):
+    name = _latest_name(folder)
+    if name is None:
         return None
-    with open(pointer) as file:
-        path = os.path.join(folder, file.read().strip())
+    path = os.path.join(folder, name)
     with open(os.path.join(path, STATE)) as file:
         state = json.load(file)
     state["path"] = path
@@ -49,14 +56,20 @@ def write_checkpoint(folder: str, num_timesteps: int, save: Callable[[str], None
     older checkpoints are removed.
 
     :param folder: The checkpoint folder
-    :param num_timesteps: The run's step count, which names the checkpoint (``step_<N>``)
+    :param num_timesteps: The run's step count, which names the checkpoint (``step_<N>``, or ``step_<N>.1`` where
+        ``step_<N>`` is the latest)
     :param save: Writes the run's files into the folder it is given
     :param state: JSON-serialisable state (``num_timesteps`` is added)
     :return: The new checkpoint's folder
     """
     name = f"step_{num_timesteps}"
+    if name == _latest_name(folder):
+        # Another checkpoint at the same step (a resumed run that saves again at once): never written over the
+        # complete one that `latest` names, which an interruption would break
+        name += ".1"
     path = os.path.join(folder, name)
-    os.makedirs(path, exist_ok=True)
+    shutil.rmtree(path, ignore_errors=True)  # what an interrupted write left, never the latest
+    os.makedirs(path)
     save(path)
     with open(os.path.join(path, STATE), "w") as file:
         json.dump({**state, "num_timesteps": num_timesteps}, file)

@@ -1,0 +1,59 @@
+"""The checkpoint folder of long runs: an interruption at any moment leaves the last complete checkpoint readable."""
+
+import os
+
+import pytest
+
+from sb3_moorl.checkpoints import read_checkpoint, write_checkpoint
+
+
+def _save(content: str, interrupt: bool = False):
+    def save(path: str) -> None:
+        with open(os.path.join(path, "model.zip"), "w") as file:
+            file.write(content[: len(content) // 2] if interrupt else content)
+        if interrupt:
+            raise KeyboardInterrupt  # the machine goes away mid-write
+
+    return save
+
+
+def _model_file(checkpoint: dict) -> str:
+    with open(os.path.join(checkpoint["path"], "model.zip")) as file:
+        return file.read()
+
+
+def test_the_latest_checkpoint_replaces_the_older_ones(tmp_path):
+    folder = str(tmp_path)
+    assert read_checkpoint(folder) is None
+    write_checkpoint(folder, 100, _save("at 100"), {"seed": 0})
+    write_checkpoint(folder, 200, _save("at 200"), {"seed": 0})
+    checkpoint = read_checkpoint(folder)
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 200 and checkpoint["seed"] == 0
+    assert _model_file(checkpoint) == "at 200"
+    assert sorted(os.listdir(folder)) == ["latest", "step_200"]
+
+
+@pytest.mark.parametrize("step", [200, 300])
+def test_an_interrupted_write_leaves_the_last_complete_checkpoint(tmp_path, step):
+    """Also when the interrupted checkpoint has the latest one's step (a resumed run that saves again at once)."""
+    folder = str(tmp_path)
+    write_checkpoint(folder, 200, _save("complete"), {})
+    with pytest.raises(KeyboardInterrupt):
+        write_checkpoint(folder, step, _save("the next one", interrupt=True), {})
+    checkpoint = read_checkpoint(folder)
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 200 and _model_file(checkpoint) == "complete"
+    # the next write at that step goes through, over what the interrupted one left
+    write_checkpoint(folder, step, _save("written again"), {})
+    checkpoint = read_checkpoint(folder)
+    assert checkpoint is not None and checkpoint["num_timesteps"] == step and _model_file(checkpoint) == "written again"
+    assert len([name for name in os.listdir(folder) if name.startswith("step_")]) == 1
+
+
+def test_writes_at_one_step_alternate_between_two_folders(tmp_path):
+    folder = str(tmp_path)
+    names = []
+    for content in ("first", "second", "third"):
+        names.append(os.path.basename(write_checkpoint(folder, 200, _save(content), {})))
+        checkpoint = read_checkpoint(folder)
+        assert checkpoint is not None and _model_file(checkpoint) == content
+    assert names == ["step_200", "step_200.1", "step_200"]
