@@ -29,11 +29,10 @@ class NormalizedScoreEvalCallback(EvalCallback):
     ``log_path`` is set; with ``log_path``, ``evaluations.npz`` also holds ``normalized_scores`` (per episode)
     and ``mean_normalized_scores``.
 
+    The arguments are ``EvalCallback``'s, in its order, then the reference scores (keyword-only), so that it
+    replaces an ``EvalCallback`` called with positional arguments.
+
     :param eval_env: The environment used for evaluation
-    :param ref_min_score: Mean return of a random policy (or give ``dataset``)
-    :param ref_max_score: Mean return of an expert policy (or give ``dataset``)
-    :param dataset: A Minari dataset or a local dataset id whose metadata has the reference scores
-    :param success_key: Info key of the per-step success flag, used when ``is_success`` is absent
     :param callback_on_new_best: Callback to trigger when there is a new best model (by mean reward)
     :param callback_after_eval: Callback to trigger after every evaluation
     :param n_eval_episodes: The number of episodes to test the agent
@@ -44,15 +43,15 @@ class NormalizedScoreEvalCallback(EvalCallback):
     :param render: Whether to render the environment during evaluation
     :param verbose: Verbosity level: 0 no output, 1 evaluation results
     :param warn: Passed to ``evaluate_policy`` (warns if ``eval_env`` has no Monitor wrapper)
+    :param ref_min_score: Mean return of a random policy (or give ``dataset``)
+    :param ref_max_score: Mean return of an expert policy (or give ``dataset``)
+    :param dataset: A Minari dataset or a local dataset id whose metadata has the reference scores
+    :param success_key: Info key of the per-step success flag, used when ``is_success`` is absent
     """
 
     def __init__(
         self,
         eval_env: gym.Env | VecEnv,
-        ref_min_score: float | None = None,
-        ref_max_score: float | None = None,
-        dataset: minari.MinariDataset | str | None = None,
-        success_key: str = "success",
         callback_on_new_best: BaseCallback | None = None,
         callback_after_eval: BaseCallback | None = None,
         n_eval_episodes: int = 5,
@@ -63,6 +62,11 @@ class NormalizedScoreEvalCallback(EvalCallback):
         render: bool = False,
         verbose: int = 1,
         warn: bool = True,
+        *,
+        ref_min_score: float | None = None,
+        ref_max_score: float | None = None,
+        dataset: minari.MinariDataset | str | None = None,
+        success_key: str = "success",
     ):
         super().__init__(
             eval_env,

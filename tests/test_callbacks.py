@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3 import A2C
+from stable_baselines3.common.callbacks import StopTrainingOnRewardThreshold
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
 
@@ -76,17 +77,21 @@ def test_normalized_score_logged(tmp_path, monitor):
 
 def test_success_keys_and_no_log_path(tmp_path):
     # "success" never true: success rate 0; "is_success" at the end is used as EvalCallback does
-    never = NormalizedScoreEvalCallback(CountingEnv(success_at=None), 0.0, 10.0, eval_freq=10, verbose=0, warn=False)
+    never = NormalizedScoreEvalCallback(
+        CountingEnv(success_at=None), ref_min_score=0.0, ref_max_score=10.0, eval_freq=10, verbose=0, warn=False
+    )
     rows = _train(never, tmp_path, steps=10)
     assert float(rows[-1]["eval/success_rate"]) == 0.0
     assert never.history["success_rate"] == [0.0] and never.history["normalized_score"] == [50.0]
     final = NormalizedScoreEvalCallback(
-        CountingEnv(success_at=5, key="is_success"), 0.0, 10.0, eval_freq=10, verbose=0, warn=False
+        CountingEnv(success_at=5, key="is_success"), ref_min_score=0.0, ref_max_score=10.0, eval_freq=10, verbose=0, warn=False
     )
     _train(final, tmp_path, steps=10)
     assert final.history["success_rate"] == [1.0]
     # No success key at all: no success rate
-    none = NormalizedScoreEvalCallback(CountingEnv(key=""), 0.0, 10.0, eval_freq=10, verbose=0, warn=False)
+    none = NormalizedScoreEvalCallback(
+        CountingEnv(key=""), ref_min_score=0.0, ref_max_score=10.0, eval_freq=10, verbose=0, warn=False
+    )
     rows = _train(none, tmp_path, steps=10)
     assert "eval/success_rate" not in rows[-1] or rows[-1]["eval/success_rate"] == ""
     assert np.isnan(none.history["success_rate"][0])
@@ -113,6 +118,15 @@ def test_reference_scores_from_dataset():
     with pytest.raises(ValueError, match="needs ref_min_score"):
         NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=0.0)
     with pytest.raises(ValueError, match="not both"):
-        NormalizedScoreEvalCallback(CountingEnv(), 0.0, 1.0, dataset=dataset)
+        NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=0.0, ref_max_score=1.0, dataset=dataset)
     with pytest.raises(ValueError, match="differ"):
-        NormalizedScoreEvalCallback(CountingEnv(), 1.0, 1.0)
+        NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=1.0, ref_max_score=1.0)
+
+
+def test_positional_arguments_are_eval_callbacks():
+    """A drop-in for SB3's EvalCallback: its positional arguments mean what they mean there."""
+    on_new_best = StopTrainingOnRewardThreshold(reward_threshold=0.0)
+    callback = NormalizedScoreEvalCallback(CountingEnv(), on_new_best, None, 3, 7, ref_min_score=0.0, ref_max_score=1.0)
+    assert callback.callback_on_new_best is on_new_best and callback.n_eval_episodes == 3 and callback.eval_freq == 7
+    with pytest.raises(TypeError):
+        NormalizedScoreEvalCallback(CountingEnv(), None, None, 5, 100, None, None, True, False, 1, True, 0.0)  # type: ignore[misc]

@@ -10,7 +10,7 @@ from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -118,6 +118,22 @@ def test_bad_arguments():
             MOORL("MlpPolicy", "Pendulum-v1", ent_coef=ent_coef)
     with pytest.raises(ValueError, match=r"reward_shift with n-step returns.*gamma < 1"):
         MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="x/y-v0", n_steps=3, gamma=1.0, reward_shift=-1.0)
+
+
+def test_the_reward_shift_check_reads_the_buffer_that_was_built():
+    """n-step returns are the online buffer's: refused when set through its kwargs, not where SB3 ignores n_steps."""
+    undiscounted = dict(gamma=1.0, reward_shift=-1.0)
+    with pytest.raises(ValueError, match=r"reward_shift with n-step returns.*gamma < 1"):
+        MOORL(
+            "MlpPolicy",
+            "Pendulum-v1",
+            replay_buffer_class=NStepReplayBuffer,
+            replay_buffer_kwargs=dict(n_steps=3, gamma=1.0),
+            **undiscounted,
+        )
+    with pytest.warns(UserWarning, match="`n_steps=3` is ignored"):  # SB3's warning: one-step returns
+        model = MOORL("MlpPolicy", "Pendulum-v1", n_steps=3, replay_buffer_class=ReplayBuffer, **undiscounted)
+    assert type(model.replay_buffer) is ReplayBuffer
 
 
 def test_n_envs_and_callbacks(pendulum_dataset, tmp_path):
@@ -246,3 +262,8 @@ def test_the_callers_kwargs_dicts_are_not_changed():
     # the same dicts build a one-step model: SB3's ReplayBuffer would refuse `n_steps`
     one_step = MOORL("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs, replay_buffer_kwargs=replay_buffer_kwargs)
     assert type(one_step.replay_buffer) is ReplayBuffer
+
+
+def test_n_step_returns_with_dict_observations_name_the_limit():
+    with pytest.raises(ValueError, match=r"n-step returns \(n_steps=3\) need Box observations.*Use n_steps=1"):
+        MOORL("MultiInputPolicy", GoalEnv(), n_steps=3)

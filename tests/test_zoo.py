@@ -356,6 +356,13 @@ def test_optimize_two_trials(pendulum_dataset, tmp_path):
     assert model.inner_steps == trained["inner_steps"] and model.batch_size == 2 ** trained["batch_size_pow"]
 
 
+def test_a_database_storage_needs_a_study_name(pendulum_dataset, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    with pytest.raises(ValueError, match=r"needs --study-name: the workers of a search share a study by its name"):
+        run_train(["--dataset", "test/pendulum/random-v0", *OPTIMIZE, "--storage", storage, "-f", str(tmp_path), *QUICK])
+    assert optuna.get_all_study_names(storage) == []  # no study was created
+
+
 @pytest.mark.slow
 def test_two_workers_share_a_study(pendulum_dataset, tmp_path):
     """scripts/optuna_two_workers.sh: two `python -m sb3_moorl.train -optimize` processes, one SQLite study."""

@@ -365,7 +365,9 @@ class MOORL(OffPolicyAlgorithm):
             raise ValueError(f"target_update_source must be 'inner' or 'meta', got {self.target_update_source!r}.")
         if not 0.0 <= self.offline_ratio <= 1.0:
             raise ValueError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}.")
-        if self.n_steps > 1 and self.reward_shift != 0.0 and self.gamma == 1.0:
+        # The returns the online buffer computes (SB3 ignores `n_steps` beside a custom replay_buffer_class)
+        n_steps, gamma = self._n_step_settings()
+        if n_steps > 1 and self.reward_shift != 0.0 and gamma == 1.0:
             raise ValueError(_N_STEP_SHIFT_ERROR)
         if "lr" in self.meta_optimizer_kwargs:
             raise ValueError(
@@ -374,6 +376,12 @@ class MOORL(OffPolicyAlgorithm):
             )
 
     def _setup_model(self) -> None:
+        if self.n_steps > 1 and self.replay_buffer_class is None and isinstance(self.observation_space, spaces.Dict):
+            # SB3 asserts it in _setup_model, with no way out named
+            raise ValueError(
+                f"n-step returns (n_steps={self.n_steps}) need Box observations: SB3's NStepReplayBuffer does not "
+                "support Dict observation spaces. Use n_steps=1 with MultiInputPolicy."
+            )
         with warnings.catch_warnings():
             if self._n_step_buffer_configured():
                 # SB3 2.9.2 warns that `n_steps` is ignored whenever `replay_buffer_class` is set, and the class is

@@ -41,32 +41,14 @@ def split_samples(samples: Samples, n_batches: int) -> list[Samples]:
     return [part(index) for index in range(n_batches)]
 
 
-def _cat(first: TensorOrDict, second: TensorOrDict) -> TensorOrDict:
-    if isinstance(first, dict):
-        assert isinstance(second, dict)
-        return {key: th.cat((first[key], second[key].to(first[key].dtype))) for key in first}
-    assert isinstance(second, th.Tensor)
-    return th.cat((first, second.to(first.dtype)))
-
-
 def concat_samples(first: Samples, second: Samples) -> Samples:
     """
-    Concatenate two batches along the batch dimension.
+    Concatenate two batches along the batch dimension: ``interleave_samples`` into one batch.
 
     The second batch is cast to the first one's dtypes: SB3's replay buffer keeps the environment's
     observation dtype (float64 for MuJoCo), the offline buffer holds float32.
     """
-    if (first.discounts is None) != (second.discounts is None):
-        raise ValueError("Cannot mix n-step samples (with discounts) and one-step samples in one batch.")
-    replace: Any = first._replace
-    return replace(
-        observations=_cat(first.observations, second.observations),
-        actions=th.cat((first.actions, second.actions.to(first.actions.dtype))),
-        next_observations=_cat(first.next_observations, second.next_observations),
-        dones=th.cat((first.dones, second.dones.to(first.dones.dtype))),
-        rewards=th.cat((first.rewards, second.rewards.to(first.rewards.dtype))),
-        discounts=None if first.discounts is None or second.discounts is None else th.cat((first.discounts, second.discounts)),
-    )
+    return interleave_samples(first, second, 1)
 
 
 def _interleave(first: th.Tensor, second: th.Tensor, n_batches: int) -> th.Tensor:
@@ -81,7 +63,7 @@ def interleave_samples(first: Samples, second: Samples, n_batches: int) -> Sampl
 
     With ``first`` of ``n_batches * a`` samples and ``second`` of ``n_batches * b``, batch ``k`` of the result
     (rows ``k * (a + b)`` to ``(k + 1) * (a + b)``, as ``split_samples`` cuts them) is ``a`` samples of ``first``
-    followed by ``b`` of ``second``. One copy, as ``concat_samples``; the second batch is cast to the first's dtypes.
+    followed by ``b`` of ``second``, in one copy. The second batch is cast to the first's dtypes.
     """
     if (first.discounts is None) != (second.discounts is None):
         raise ValueError("Cannot mix n-step samples (with discounts) and one-step samples in one batch.")

@@ -182,6 +182,12 @@ class MOORLExperimentManager(ExperimentManager):
             super().hyperparameters_optimization()
             return
         assert isinstance(self.storage, str)
+        if self.study_name is None:
+            # RL Zoo would create an auto-named study for each worker: none of them would share trials
+            raise ValueError(
+                f"A database --storage ({self.storage}) needs --study-name: the workers of a search share a study by "
+                "its name, and without one each run creates a study of its own."
+            )
         url = self.storage
         storage = create_storage(url, heartbeat_interval=self.heartbeat_interval)
         create_study_safely(storage, self.study_name)

@@ -43,7 +43,8 @@ def sample_moorl_params(trial: optuna.Trial, n_actions: int, n_envs: int, additi
     :param trial: The Optuna trial
     :param n_actions: Dimension of the action space (unused)
     :param n_envs: Number of environments (unused)
-    :param additional_args: RL Zoo's extra arguments (unused: MOORL does not use HER)
+    :param additional_args: RL Zoo's extra arguments (unused: HER's settings are not sampled; a ``HerReplayBuffer``
+        online buffer keeps the entry's ``replay_buffer_kwargs``)
     :return: The sampled hyperparameters, as MOORL's constructor arguments
     """
     inner_steps = trial.suggest_int("inner_steps", 1, 8)
