@@ -82,6 +82,25 @@ def write_checkpoint(folder: str, num_timesteps: int, save: Callable[[str], None
     return path
 
 
+def remove_checkpoints(folder: str) -> None:
+    """
+    Remove what ``write_checkpoint`` wrote into a folder (``step_*``, ``latest``), then the folder if nothing else
+    is left in it: a folder the user named may hold other files.
+
+    :param folder: The checkpoint folder
+    """
+    if not os.path.isdir(folder):
+        return
+    for name in os.listdir(folder):
+        path = os.path.join(folder, name)
+        if name.startswith("step_") and os.path.isdir(path):
+            shutil.rmtree(path, ignore_errors=True)
+        elif name in (LATEST, LATEST + ".tmp"):
+            os.remove(path)
+    if not os.listdir(folder):
+        os.rmdir(folder)
+
+
 class CompactReplayBuffer:
     """
     Pickles a replay buffer without its unfilled rows; unpickling gives back the buffer itself, every array at its

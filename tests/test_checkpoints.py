@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from sb3_moorl.checkpoints import read_checkpoint, write_checkpoint
+from sb3_moorl.checkpoints import read_checkpoint, remove_checkpoints, write_checkpoint
 
 
 def _save(content: str, interrupt: bool = False):
@@ -57,3 +57,19 @@ def test_writes_at_one_step_alternate_between_two_folders(tmp_path):
         checkpoint = read_checkpoint(folder)
         assert checkpoint is not None and _model_file(checkpoint) == content
     assert names == ["step_200", "step_200.1", "step_200"]
+
+
+def test_removing_the_checkpoints_keeps_the_users_files(tmp_path):
+    """A `--checkpoint-dir` the user named may hold other files: only the checkpoints go, and the folder if it is empty."""
+    folder = tmp_path / "runs"
+    write_checkpoint(str(folder), 100, _save("at 100"), {})
+    (folder / "notes.txt").write_text("mine")
+    (folder / "other_experiment").mkdir()
+    remove_checkpoints(str(folder))
+    assert sorted(os.listdir(folder)) == ["notes.txt", "other_experiment"]
+    os.remove(folder / "notes.txt")
+    os.rmdir(folder / "other_experiment")
+    write_checkpoint(str(folder), 100, _save("at 100"), {})
+    remove_checkpoints(str(folder))
+    assert not folder.exists()
+    remove_checkpoints(str(folder))  # nothing there: nothing to do

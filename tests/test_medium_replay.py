@@ -5,6 +5,7 @@ reaches 90% of the teacher's score in a few hundred steps.
 """
 
 import json
+import os
 import pickle
 
 import gymnasium as gym
@@ -210,8 +211,10 @@ def test_collect_with_checkpoints_records_the_time_and_removes_them(tmp_path):
     arguments += ["medium-replay", "--id", "test/distance/mr-ckpt-v0", "--steps", "3000", "--target-fraction", "0.9"]
     arguments += ["--env-kwargs", json.dumps({"length": LENGTH}), "--train-kwargs", json.dumps(TRAIN_KWARGS)]
     arguments += ["--eval-freq", "50", "--eval-episodes", "2", "--ref-random-episodes", "20", "--quiet"]
+    folder.mkdir()
+    (folder / "notes.txt").write_text("the user's")  # a folder the user named may hold other files
     main([*arguments, "--checkpoint-dir", str(folder), "--checkpoint-freq", "50"])
-    assert not folder.exists()  # the run is in the dataset now
+    assert os.listdir(folder) == ["notes.txt"]  # the run is in the dataset now: its checkpoints are removed
     info = minari.load_dataset("test/distance/mr-ckpt-v0").storage.metadata[COLLECTION_METADATA_KEY]
     assert info["training"]["resumed_at"] == [] and info["training"]["earlier_parts_s"] == 0.0
     assert 0 < info["training"]["wall_time_s"] <= info["collection_time_s"]

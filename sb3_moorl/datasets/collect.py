@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -13,6 +12,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_moorl.checkpoints import remove_checkpoints
 from sb3_moorl.datasets.calibration import (
     DEFAULT_CALIBRATION_TOLERANCE,
     DEFAULT_CALIBRATION_TRIES,
@@ -256,7 +256,7 @@ def collect_dataset(
     )
     env.close()
     if quality == "medium-replay" and checkpoint_dir:
-        shutil.rmtree(checkpoint_dir, ignore_errors=True)  # the run is in the dataset now
+        remove_checkpoints(checkpoint_dir)  # the run is in the dataset now
     if verbose >= 1:
         print(summarize_dataset(dataset))
         print(f"time:             {info['collection_time_s']:.1f} s")
