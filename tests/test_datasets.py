@@ -23,6 +23,7 @@ from sb3_moorl.datasets import (
     NoisyTeacher,
     RandomTeacher,
     collect_dataset,
+    dataset_exists,
     combine_datasets,
     guess_algo,
     load_sb3_model,
@@ -59,7 +60,7 @@ def hand_made_episodes(n_episodes=3, obs_dim=3, act_dim=1):
         episodes.append(
             {
                 "observations": obs,
-                "actions": np.stack([100.0 * ep + t[:-1]] * act_dim, axis=1).astype(np.float32),
+                "actions": np.stack([(100.0 * ep + t[:-1]) / 1000.0] * act_dim, axis=1).astype(np.float32),
                 "rewards": np.arange(length, dtype=np.float64) + ep,
                 "terminations": np.arange(length) == length - 1,
                 "truncations": np.zeros(length, dtype=bool),
@@ -171,6 +172,15 @@ def test_write_dataset_errors():
     early_end[1] = True
     with pytest.raises(ValueError, match=r"Episode 0: The episode is terminated or truncated at step 1 of 4.*split it"):
         write_dataset("test/e-v0", [dict(episode, terminations=early_end)], None, **spaces)
+    with pytest.raises(ValueError, match=r"Episode 0: actions: 1 values are NaN or infinite"):
+        write_dataset("test/e-v0", [dict(episode, actions=np.r_[episode["actions"][:-1], [[np.nan]]])], None, **spaces)
+    outside = dict(spaces, action_space=gym.spaces.Box(-1, 1, (1,), np.float32))
+    with pytest.raises(ValueError, match=r"actions: 1 values outside the action space's bounds.*step 2.*np\.clip"):
+        write_dataset("test/e-v0", [dict(episode, actions=np.array([[0.0], [1.0], [1.5], [-1.0]]))], None, **outside)
+    with pytest.raises(ValueError, match=r"infos\['success'\]: 4 entries, expected 5 \(one per observation"):
+        write_dataset("test/e-v0", [dict(episode, infos={"success": np.zeros(4, dtype=bool)})], None, **spaces)
+    with pytest.raises(ValueError, match=r"infos\['stats'\]\['name'\]: values of dtype <U1 cannot be stored"):
+        write_dataset("test/e-v0", [dict(episode, infos={"stats": {"name": np.array(list("abcde"))}})], None, **spaces)
     with pytest.raises(ValueError, match="both"):
         write_dataset("test/e-v0", [episode], None, ref_min_score=0.0, **spaces)
     with pytest.raises(ValueError, match="observation_space and action_space"):
@@ -185,6 +195,40 @@ def test_write_dataset_errors():
         write_dataset("test/e-v0", [episode], None, **spaces)
     dataset = write_dataset("test/e-v0", [episode, episode], None, overwrite=True, **spaces)
     assert dataset.total_episodes == 2
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_an_interrupted_write_leaves_no_partial_dataset(monkeypatch, overwrite):
+    """Ctrl-C (or any error) once Minari has written the data: no half dataset; the one it was to replace is back."""
+    spaces = dict(
+        observation_space=gym.spaces.Box(-np.inf, np.inf, (3,), np.float64),
+        action_space=gym.spaces.Box(-1000, 1000, (1,), np.float32),
+    )
+    if overwrite:
+        write_dataset("test/interrupted/e-v0", hand_made_episodes(2), None, **spaces)
+    create = minari.create_dataset_from_buffers
+
+    def interrupted_create(*args, **kwargs):
+        create(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", interrupted_create)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset("test/interrupted/e-v0", hand_made_episodes(3), None, overwrite=overwrite, **spaces)
+    if overwrite:
+        assert minari.load_dataset("test/interrupted/e-v0").total_episodes == 2  # the old dataset, whole
+    else:
+        assert not dataset_exists("test/interrupted/e-v0")
+    namespace = os.path.join(os.environ["MINARI_DATASETS_PATH"], "test", "interrupted")
+    assert sorted(os.listdir(namespace)) == (["e-v0"] if overwrite else []) + ["namespace_metadata.json"]
+
+
+def test_an_environment_without_a_spec_names_the_fix():
+    from gymnasium.envs.classic_control import PendulumEnv
+
+    with pytest.raises(ValueError, match=r"env_id is an environment without a spec.*env_id=None with observation_space"):
+        write_dataset("test/nospec/e-v0", hand_made_episodes(1), PendulumEnv())
+    assert not dataset_exists("test/nospec/e-v0")
 
 
 def test_collect_random_with_reference_scores():

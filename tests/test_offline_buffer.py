@@ -206,9 +206,12 @@ def test_termination_before_the_last_step_warns_and_is_kept(counter_episodes):
 
 
 def test_actions_out_of_bounds(make_dataset, counter_episodes):
+    """The project's writer refuses them; a dataset written otherwise is refused when it is read."""
     env = CounterEnv()
     counter_episodes[0]["actions"][1, 0] = 2.5
-    dataset = make_dataset("test/counter/bounds-v0", counter_episodes, env.observation_space, env.action_space)
+    with pytest.raises(ValueError, match=r"Episode 0: actions: 1 values outside the action space's bounds.*step 1"):
+        make_dataset("test/counter/bounds-v0", counter_episodes, env.observation_space, env.action_space)
+    dataset = _hand_made_counter_dataset("test/counter/bounds-v0", counter_episodes)
     with pytest.raises(ValueError, match=r"episode 0: 1 action values outside"):
         OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -61,17 +63,29 @@ def check_dataset_id(dataset_id: str, overwrite: bool = False) -> None:
         )
 
 
-def prepare_dataset_id(dataset_id: str, overwrite: bool = False) -> None:
+@contextlib.contextmanager
+def _replacing(dataset_id: str, overwrite: bool) -> Iterator[None]:
     """
-    Check ``dataset_id`` (see ``check_dataset_id``) and delete the existing dataset if ``overwrite``.
-
-    :param dataset_id: Minari dataset id
-    :param overwrite: Delete an existing dataset with the same id instead of raising
+    Write a dataset in the ``with`` block, all or nothing: on any error (or Ctrl-C) its folder is removed, and a
+    dataset it was to replace (``overwrite``) is put back. The old one is deleted only once the new one is complete.
     """
     check_dataset_id(dataset_id, overwrite)
     path = get_dataset_path(dataset_id)
+    aside = None
     if path.exists():
-        shutil.rmtree(path)
+        # A hidden name in the same folder: one rename, and Minari's listing skips hidden folders
+        aside = path.with_name(f".{path.name}.replaced-{os.getpid()}")
+        shutil.rmtree(aside, ignore_errors=True)
+        os.replace(path, aside)
+    try:
+        yield
+    except BaseException:
+        shutil.rmtree(path, ignore_errors=True)
+        if aside is not None:
+            os.replace(aside, path)
+        raise
+    if aside is not None:
+        shutil.rmtree(aside, ignore_errors=True)
 
 
 def _as_tree(data: Any, space: gym.Space | None, length: int, name: str) -> Any:
@@ -99,6 +113,52 @@ def _as_tree(data: Any, space: gym.Space | None, length: int, name: str) -> Any:
     if isinstance(space, gym.spaces.Box) and space.dtype == np.uint8 and array.dtype != np.uint8:
         raise ValueError(f"{name}: image (uint8) space, got dtype {array.dtype}")
     return array
+
+
+def _check_specs(**envs: str | EnvSpec | gym.Env | None) -> None:
+    for name, value in envs.items():
+        if isinstance(value, gym.Env) and value.spec is None:
+            raise ValueError(
+                f"{name} is an environment without a spec (made without gym.make), which Minari needs to store. Pass "
+                "an environment id, an environment made by gym.make(), or env_id=None with observation_space and "
+                "action_space."
+            )
+
+
+def _check_actions(actions: np.ndarray, action_space: gym.spaces.Box) -> None:
+    """Actions MOORL's offline buffer would refuse: not finite, or outside the Box's bounds."""
+    from sb3_moorl.offline.buffer import ACTION_BOUND_TOLERANCE
+
+    values = np.asarray(actions, dtype=np.float64)
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"actions: {int(np.count_nonzero(~np.isfinite(values)))} values are NaN or infinite")
+    outside = (values < action_space.low - ACTION_BOUND_TOLERANCE) | (values > action_space.high + ACTION_BOUND_TOLERANCE)
+    if outside.any():
+        step = int(np.flatnonzero(outside.reshape(len(values), -1).any(axis=1))[0])
+        raise ValueError(
+            f"actions: {int(outside.sum())} values outside the action space's bounds [{action_space.low}, "
+            f"{action_space.high}] (first at step {step}), which training refuses. Store the actions the environment "
+            "was given (clipped, e.g. np.clip(actions, low, high))."
+        )
+
+
+def _as_infos(infos: Mapping[str, Any], length: int, name: str = "infos") -> dict[str, Any]:
+    """Infos as Minari stores them: one entry per observation (T + 1), numbers or booleans, dicts nested."""
+    converted: dict[str, Any] = {}
+    for key, value in infos.items():
+        if isinstance(value, Mapping):
+            converted[key] = _as_infos(value, length, f"{name}[{key!r}]")
+            continue
+        array = np.asarray(value)
+        if array.ndim == 0 or len(array) != length:
+            raise ValueError(
+                f"{name}[{key!r}]: {0 if array.ndim == 0 else len(array)} entries, expected {length} (one per "
+                "observation, the reset's info first, as Minari's DataCollector records them)"
+            )
+        if array.dtype.kind not in "biuf":
+            raise ValueError(f"{name}[{key!r}]: values of dtype {array.dtype} cannot be stored: store numbers or booleans")
+        converted[key] = array
+    return converted
 
 
 def episode_to_buffer(
@@ -140,9 +200,11 @@ def episode_to_buffer(
         )
     observations = _as_tree(episode["observations"], observation_space, n_steps + 1, "observations")
     actions = _as_tree(episode["actions"], action_space, n_steps, "actions")
+    if isinstance(action_space, gym.spaces.Box):
+        _check_actions(actions, action_space)
     infos = episode.get("infos")
     if infos is not None:
-        infos = {key: np.asarray(value) for key, value in infos.items()}
+        infos = _as_infos(infos, n_steps + 1)
     seed = episode.get("seed")
     return EpisodeBuffer(
         id=episode_id,
@@ -222,6 +284,7 @@ def write_dataset(
         ensure_env_registered(env_id)
     elif isinstance(eval_env, str):
         ensure_env_registered(eval_env)
+    _check_specs(env_id=env_id, eval_env=eval_env)
     env: gym.Env | None = None
     if env_id is not None and (observation_space is None or action_space is None):
         env = env_id if isinstance(env_id, gym.Env) else gym.make(env_id)
@@ -234,8 +297,6 @@ def write_dataset(
     buffers = _episodes_to_buffers(episodes, observation_space, action_space)
     if not buffers:
         raise ValueError("No episodes to write")
-    prepare_dataset_id(dataset_id, overwrite=overwrite)
-
     if eval_env is None and env_id is not None:
         eval_env = env_id
     kwargs: dict[str, Any] = {}
@@ -243,34 +304,35 @@ def write_dataset(
         kwargs = dict(ref_min_score=float(ref_min_score), ref_max_score=float(ref_max_score))  # type: ignore[arg-type]
         if num_episodes_average_score is not None:
             kwargs["num_episodes_average_score"] = int(num_episodes_average_score)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=_MINARI_NONE_WARNINGS)
-        if env_id is None:
-            warnings.filterwarnings("ignore", message="env_spec is None")
-        dataset = minari.create_dataset_from_buffers(
-            dataset_id=dataset_id,
-            buffer=buffers,
-            env=env_id,
-            eval_env=eval_env,
-            algorithm_name=algorithm_name,
-            author=author,
-            author_email=author_email,
-            code_permalink=code_permalink,
-            action_space=action_space,
-            observation_space=observation_space,
-            description=description,
-            data_format=data_format,
-            jpeg_encoding=jpeg_encoding,
-            **kwargs,
-        )
-    extra: dict[str, Any] = {}
-    if ref_max_score is not None and "ref_max_score" not in dataset.storage.metadata:
-        # Minari stores the reference scores only when there is an environment spec
-        extra.update(kwargs)
-    if collection_info is not None:
-        extra[COLLECTION_METADATA_KEY] = dict(collection_info)
-    if extra:
-        dataset.storage.update_metadata(extra)
+    with _replacing(dataset_id, overwrite):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=_MINARI_NONE_WARNINGS)
+            if env_id is None:
+                warnings.filterwarnings("ignore", message="env_spec is None")
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=buffers,
+                env=env_id,
+                eval_env=eval_env,
+                algorithm_name=algorithm_name,
+                author=author,
+                author_email=author_email,
+                code_permalink=code_permalink,
+                action_space=action_space,
+                observation_space=observation_space,
+                description=description,
+                data_format=data_format,
+                jpeg_encoding=jpeg_encoding,
+                **kwargs,
+            )
+        extra: dict[str, Any] = {}
+        if ref_max_score is not None and "ref_max_score" not in dataset.storage.metadata:
+            # Minari stores the reference scores only when there is an environment spec
+            extra.update(kwargs)
+        if collection_info is not None:
+            extra[COLLECTION_METADATA_KEY] = dict(collection_info)
+        if extra:
+            dataset.storage.update_metadata(extra)
     if env is not None and env is not env_id:
         env.close()
     return dataset
