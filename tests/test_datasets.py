@@ -5,6 +5,7 @@ Minari store of conftest.py's autouse fixture ``minari_store``).
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -366,6 +367,44 @@ def test_policy_errors(sac_pendulum, tmp_path):
         "Pendulum-v1", None, n_steps=20, dataset_id="test/x-v0", quality="random", overwrite=True, **FAST
     )
     assert dataset.total_steps == 20
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        (dict(ref_episodes=0), "ref_episodes must be at least 1, got 0"),
+        (dict(ref_random_episodes=0), "ref_random_episodes must be at least 1"),
+        (dict(checkpoint_freq=0), "checkpoint_freq must be at least 1"),
+        (dict(expert_noise_sigma=-0.5), "expert_noise_sigma must be 0 or more, got -0.5"),
+        (dict(ref_min_score=1.0, ref_max_score=1.0), "both 1.0: normalised scores would divide by 0"),
+        (dict(ref_min_score=0.0, ref_max_score=float("nan")), "Reference scores must be finite numbers"),
+    ],
+)
+def test_settings_that_would_fail_late_are_refused_first(setting, message):
+    """Before anything is measured or collected: no NaN reference scores written, no error after minutes of work."""
+    arguments = {**FAST, **setting}
+    with pytest.raises(ValueError, match=re.escape(message)):
+        collect_dataset("Pendulum-v1", None, n_steps=10, dataset_id="test/x-v0", quality="random", **arguments)
+    assert not dataset_exists("test/x-v0")
+
+
+def test_a_random_teacher_instance_is_no_teacher():
+    """RandomTeacher as `policy` means quality "random" only, as the string "random" does: other qualities say so."""
+    env = gym.make("Pendulum-v1")
+    with pytest.raises(ValueError, match="Quality 'medium' needs a teacher policy"):
+        collect_dataset(
+            "Pendulum-v1", RandomTeacher(env.action_space), n_steps=10, dataset_id="test/x-v0", quality="medium", **FAST
+        )
+    dataset = collect_dataset(
+        "Pendulum-v1",
+        RandomTeacher(env.action_space),
+        n_steps=10,
+        dataset_id="test/x-v0",
+        quality="random",
+        ref_max_score=0.0,
+        **FAST,
+    )
+    assert dataset.total_steps == 10
 
 
 def test_noisy_teacher():

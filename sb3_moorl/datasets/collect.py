@@ -169,6 +169,15 @@ def collect_dataset(
     :return: The new dataset
     """
     _check_arguments(quality, policy, n_steps, target_fraction, ref_min_score, ref_max_score)
+    _check_settings(
+        counts=dict(
+            ref_episodes=ref_episodes, ref_random_episodes=ref_random_episodes, calibration_episodes=calibration_episodes,
+            calibration_tries=calibration_tries, eval_freq=eval_freq, eval_episodes=eval_episodes,
+            checkpoint_freq=checkpoint_freq,
+        ),
+        non_negative=dict(expert_noise_sigma=expert_noise_sigma, calibration_tolerance=calibration_tolerance),
+        ref_scores=(ref_min_score, ref_max_score),
+    )  # fmt: skip
     dataset_id = dataset_id or default_dataset_id(env_id, quality)
     check_dataset_id(dataset_id, overwrite)  # fail early; an existing dataset is replaced only when writing
     start = time.time()
@@ -276,7 +285,7 @@ def _check_arguments(
         raise ValueError(f"Unknown quality {quality!r}, expected one of {QUALITIES}")
     if n_steps < 1:
         raise ValueError(f"n_steps must be positive, got {n_steps}")
-    no_teacher = policy is None or (isinstance(policy, str) and policy == "random")
+    no_teacher = policy is None or (isinstance(policy, str) and policy == "random") or isinstance(policy, RandomTeacher)
     if quality == "medium-replay":
         if no_teacher and ref_max_score is None:
             raise ValueError(
@@ -289,6 +298,25 @@ def _check_arguments(
         raise ValueError(f"target_fraction must be in (0, 1), got {target_fraction}")
     if ref_min_score is not None and ref_max_score is None and no_teacher:
         raise ValueError("Give ref_max_score too, or a teacher policy to measure it")
+
+
+def _check_settings(
+    counts: dict[str, int], non_negative: dict[str, float], ref_scores: tuple[float | None, float | None]
+) -> None:
+    """Refuse settings that would give NaN scores or fail after minutes of work (episode counts of 0, ...)."""
+    for name, value in counts.items():
+        if value < 1:
+            raise ValueError(f"{name} must be at least 1, got {value}")
+    for name, value in non_negative.items():
+        if not value >= 0:
+            raise ValueError(f"{name} must be 0 or more, got {value}")
+    given = [score for score in ref_scores if score is not None]
+    if not all(np.isfinite(score) for score in given):
+        raise ValueError(
+            f"Reference scores must be finite numbers, got ref_min_score={ref_scores[0]}, ref_max_score={ref_scores[1]}"
+        )
+    if len(given) == 2 and given[0] == given[1]:
+        raise ValueError(f"ref_min_score and ref_max_score are both {given[0]}: normalised scores would divide by 0")
 
 
 def _reference_scores(
