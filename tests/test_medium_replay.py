@@ -217,4 +217,5 @@ def test_collect_with_checkpoints_records_the_time_and_removes_them(tmp_path):
     assert os.listdir(folder) == ["notes.txt"]  # the run is in the dataset now: its checkpoints are removed
     info = minari.load_dataset("test/distance/mr-ckpt-v0").storage.metadata[COLLECTION_METADATA_KEY]
     assert info["training"]["resumed_at"] == [] and info["training"]["earlier_parts_s"] == 0.0
+    assert info["training"]["eval_seed"] == 0  # the seed StopAtScore evaluates with: the run's (--seed, default 0)
     assert 0 < info["training"]["wall_time_s"] <= info["collection_time_s"]

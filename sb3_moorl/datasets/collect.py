@@ -218,8 +218,8 @@ def collect_dataset(
         if ref_min_score is None or ref_max_score is None:
             raise ValueError("medium-replay needs reference scores: a teacher --policy, or --ref-max-score")
         episodes = _replay_episodes(
-            env, info, env_kwargs, ref_min_score, ref_max_score, target_fraction, n_steps, seed, calibration_seed,
-            eval_freq, eval_episodes, train_kwargs, checkpoint_dir, checkpoint_freq, progress, verbose, log,
+            env, info, env_kwargs, ref_min_score, ref_max_score, target_fraction, n_steps, seed, eval_freq,
+            eval_episodes, train_kwargs, checkpoint_dir, checkpoint_freq, progress, verbose, log,
         )  # fmt: skip
     else:
         medium = None
@@ -433,7 +433,6 @@ def _replay_episodes(
     target_fraction: float,
     max_steps: int,
     seed: int,
-    eval_seed: int,
     eval_freq: int,
     eval_episodes: int,
     train_kwargs: dict[str, Any] | None,
@@ -475,7 +474,7 @@ def _replay_episodes(
         "train_kwargs": run.train_kwargs,
         "eval_freq": eval_freq,
         "eval_episodes": eval_episodes,
-        "eval_seed": eval_seed,
+        "eval_seed": seed,  # train_to_score evaluates with the training seed
         "evaluations": run.evaluations,
         "wall_time_s": run.wall_time_s,
         "resumed_at": run.resumed_at,
