@@ -343,6 +343,12 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
         combine_datasets(["test/p/medium-v0", "test/p/expert-v0"], "test/p/combined-v0")
     with pytest.raises(FileNotFoundError, match="missing-v0"):
         combine_datasets(["test/p/medium-v0", "test/p/missing-v0"], "test/p/other-v0")
+    # the same environment id made with other arguments: other dynamics, refused
+    collect_dataset(
+        "Pendulum-v1", None, n_steps=200, dataset_id="test/p/low-gravity-v0", quality="random", env_kwargs={"g": 2.0}, **FAST
+    )
+    with pytest.raises(ValueError, match=r"Pendulum-v1 made with other arguments \(g: None against 2\.0\)"):
+        combine_datasets(["test/p/cut-v0", "test/p/low-gravity-v0"], "test/p/other-v0")
 
 
 def test_policy_errors(sac_pendulum, tmp_path):

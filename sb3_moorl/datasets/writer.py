@@ -356,6 +356,25 @@ def read_episodes(dataset: minari.MinariDataset) -> Iterable[dict[str, Any]]:
         yield out
 
 
+def _check_same_environment(first: minari.MinariDataset, other: minari.MinariDataset) -> None:
+    """The same environment id, and the same ``gym.make`` arguments (dynamics, rewards, maze, time limit)."""
+    env_a = first.env_spec.id if first.env_spec is not None else None
+    env_b = other.env_spec.id if other.env_spec is not None else None
+    if env_a != env_b:
+        raise ValueError(f"Datasets {first.id!r} ({env_a}) and {other.id!r} ({env_b}) come from different environments")
+    if first.env_spec is None or other.env_spec is None:
+        return
+    settings_a = {"max_episode_steps": first.env_spec.max_episode_steps, **first.env_spec.kwargs}
+    settings_b = {"max_episode_steps": other.env_spec.max_episode_steps, **other.env_spec.kwargs}
+    differ = sorted(key for key in settings_a.keys() | settings_b.keys() if settings_a.get(key) != settings_b.get(key))
+    if differ:
+        details = ", ".join(f"{key}: {settings_a.get(key)!r} against {settings_b.get(key)!r}" for key in differ)
+        raise ValueError(
+            f"Datasets {first.id!r} and {other.id!r} come from {env_a} made with other arguments ({details}): "
+            "their transitions follow other dynamics or rewards."
+        )
+
+
 def combine_datasets(
     dataset_ids: list[str],
     dataset_id: str,
@@ -394,10 +413,7 @@ def combine_datasets(
     for other in sources[1:]:
         if other.observation_space != first.observation_space or other.action_space != first.action_space:
             raise ValueError(f"Datasets {first.id!r} and {other.id!r} have different observation or action spaces")
-        env_a = first.env_spec.id if first.env_spec is not None else None
-        env_b = other.env_spec.id if other.env_spec is not None else None
-        if env_a != env_b:
-            raise ValueError(f"Datasets {first.id!r} ({env_a}) and {other.id!r} ({env_b}) come from different environments")
+        _check_same_environment(first, other)
 
     metadata = first.storage.metadata
     if ref_min_score is None and ref_max_score is None:
