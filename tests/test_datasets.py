@@ -362,6 +362,10 @@ def test_policy_errors(sac_pendulum, tmp_path):
     # the saved space's shape is read (gymnasium's `_shape`): our message, not torch's size mismatch
     with pytest.raises(ValueError, match=r"trained with observations of shape \(3,\)"):
         load_sb3_model(sac_pendulum, env.observation_space, env.action_space)
+    pendulum = gym.make("Pendulum-v1")
+    for wrong in ("td3", "tqc"):  # td3: SB3 fails inside load; tqc: loads, and would run SAC under TQC's name
+        with pytest.raises(ValueError, match=rf"was saved by sac .*not {wrong}: pass --algo sac"):
+            load_sb3_model(sac_pendulum, pendulum.observation_space, pendulum.action_space, algo=wrong)
     with pytest.raises(ValueError, match="needs a teacher"):
         collect_dataset("Pendulum-v1", None, n_steps=10, dataset_id="test/x-v0", quality="expert", **FAST)
     with pytest.raises(ValueError, match="quality"):

@@ -304,9 +304,9 @@ def _check_settings(
     counts: dict[str, int], non_negative: dict[str, float], ref_scores: tuple[float | None, float | None]
 ) -> None:
     """Refuse settings that would give NaN scores or fail after minutes of work (episode counts of 0, ...)."""
-    for name, value in counts.items():
-        if value < 1:
-            raise ValueError(f"{name} must be at least 1, got {value}")
+    for name, count in counts.items():
+        if count < 1:
+            raise ValueError(f"{name} must be at least 1, got {count}")
     for name, value in non_negative.items():
         if not value >= 0:
             raise ValueError(f"{name} must be 0 or more, got {value}")

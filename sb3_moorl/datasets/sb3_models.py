@@ -79,6 +79,34 @@ def _saved_shapes(path: str) -> tuple[Any, Any]:
     return shape("observation_space"), shape("action_space")
 
 
+def _policy_modules(algorithm: type[BaseAlgorithm]) -> set[str]:
+    return {policy.__module__ for policy in algorithm.policy_aliases.values()}
+
+
+def check_algorithm(path: str, algo: str) -> None:
+    """
+    Check that a saved model's policy is one of ``algo``'s (as SB3 records its class), where another algorithm's
+    it is: loading it with the wrong class fails inside SB3 or, for a compatible one, runs it under a wrong name.
+
+    :param path: Path to the model file
+    :param algo: The algorithm it is to be loaded with
+    """
+    try:
+        policy_class = read_model_data(path).get("policy_class")
+    except (KeyError, ValueError, zipfile.BadZipFile):
+        return
+    saved = policy_class.get("__module__") if isinstance(policy_class, dict) else None
+    classes = _algorithm_classes()
+    if saved is None or saved in _policy_modules(classes[algo]):
+        return
+    owners = sorted(name for name, algorithm in classes.items() if saved in _policy_modules(algorithm))
+    if owners:  # a custom policy class (a module of the user's) is not checked
+        raise ValueError(
+            f"Policy {path!r} was saved by {' or '.join(owners)} (its policy is in {saved}), not {algo}: "
+            f"pass --algo {owners[0]} (algo={owners[0]!r})"
+        )
+
+
 def model_observation_space(space: gym.Space) -> gym.Space:
     """
     The observation space an SB3 model of ``space`` holds: SB3 wraps channel-last image environments in
@@ -132,6 +160,7 @@ def load_sb3_model(
     classes = _algorithm_classes()
     if algo not in classes:
         raise ValueError(f"Unknown algorithm {algo!r}, expected one of {sorted(classes)}")
+    check_algorithm(path, algo)
     observation_space = model_observation_space(observation_space)
     check_spaces(path, observation_space, action_space)
     custom_objects = {
