@@ -417,6 +417,16 @@ def test_a_random_teacher_instance_is_no_teacher():
     assert dataset.total_steps == 10
 
 
+def test_collect_tuple_observations():
+    """Tuple observations (Blackjack) are stacked per part, as write_dataset takes them."""
+    dataset = collect_dataset(
+        "Blackjack-v1", None, n_steps=30, dataset_id="test/blackjack/random-v0", quality="random", **FAST
+    )
+    episode = dataset[0]
+    assert isinstance(episode.observations, tuple) and len(episode.observations) == 3
+    assert all(len(part) == len(episode.rewards) + 1 for part in episode.observations)
+
+
 def test_noisy_teacher():
     env = gym.make("Pendulum-v1")
     noisy = NoisyTeacher(RandomTeacher(env.action_space), env.action_space, noise_sigma=5.0)
@@ -479,8 +489,9 @@ def test_cli(capsys, sac_pendulum):
     expert_args = ["collect", "--env", "Pendulum-v1", "--policy", sac_pendulum, "--steps", "200", "--id", "test/cli/expert-v0"]
     main([*expert_args, *FAST_CLI])
     with pytest.warns(UserWarning, match="differ"):  # the random dataset was given another ref_max_score
-        main(["combine", "test/cli/random-v0", "test/cli/expert-v0", "--id", "test/cli/mixed-v0"])
+        main(["combine", "test/cli/random-v0", "test/cli/expert-v0", "--id", "test/cli/mixed-v0", "--description", "mixed"])
     assert "episodes / steps: 2 / 400" in capsys.readouterr().out
+    assert minari.load_dataset("test/cli/mixed-v0").storage.metadata["description"] == "mixed"
 
 
 FAST_CLI = ["--ref-random-episodes", "2", "--ref-episodes", "1", "--no-progress", "--quiet"]

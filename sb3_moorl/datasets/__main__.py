@@ -143,6 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     combine.add_argument("--id", dest="dataset_id", required=True, help="id of the new dataset")
     combine.add_argument("--ref-min-score", type=float, default=None, help="default: the first dataset's")
     combine.add_argument("--ref-max-score", type=float, default=None, help="default: the first dataset's")
+    combine.add_argument("--description", default=None, help="default: names the combined datasets")
     combine.add_argument("--overwrite", action="store_true", help="replace an existing dataset with the same id")
 
     info = commands.add_parser("info", help="print a dataset's summary (returns, normalised score, size)")
@@ -207,6 +208,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 args.dataset_id,
                 ref_min_score=args.ref_min_score,
                 ref_max_score=args.ref_max_score,
+                description=args.description,
                 overwrite=args.overwrite,
             )
             print(summarize_dataset(dataset))

@@ -99,7 +99,9 @@ class TransitionRecorder(gym.Wrapper):
 
 def _copy(observation: Any) -> Any:
     if isinstance(observation, dict):
-        return {key: np.array(value) for key, value in observation.items()}
+        return {key: _copy(value) for key, value in observation.items()}
+    if isinstance(observation, tuple):
+        return tuple(_copy(value) for value in observation)
     return np.array(observation)
 
 

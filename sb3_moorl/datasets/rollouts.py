@@ -13,8 +13,11 @@ from sb3_moorl.datasets.teachers import Teacher
 
 
 def _stack(observations: list[Any]) -> Any:
+    """Per-step observations as ``write_dataset`` takes them: Dict and Tuple observations (nested too) per part."""
     if isinstance(observations[0], dict):
-        return {key: np.stack([obs[key] for obs in observations]) for key in observations[0]}
+        return {key: _stack([obs[key] for obs in observations]) for key in observations[0]}
+    if isinstance(observations[0], tuple):
+        return tuple(_stack([obs[index] for obs in observations]) for index in range(len(observations[0])))
     return np.stack(observations)
 
 
