@@ -217,6 +217,22 @@ def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_
     checkpoint = MOORL.load(os.path.join(second.save_path, checkpoints[-1]))
     assert checkpoint.num_timesteps > 100 and "learn" not in vars(checkpoint)
 
+    # -i with --env, as RL Zoo users type it: the run goes on with the model's dataset, under its run name
+    env_only = ["--env", "Pendulum-v1", "--eval-freq", "-1", "-f", str(tmp_path), *QUICK]
+    third = run_train([*env_only, "-n", "20", *params, "-i", os.path.join(second.save_path, f"{second.env_name}.zip")])
+    assert third is not None and third.dataset_id == "test/pendulum/random-v0"
+    assert os.path.basename(third.save_path).startswith("Pendulum-v1__test-pendulum-random-v0_")
+
+
+def test_eval_env_kwargs_go_on_top_of_the_training_ones(pendulum_dataset, tmp_path):
+    """--eval-env-kwargs changes the evaluation environment, without dropping the task's arguments (RL Zoo replaces)."""
+    common = ["--dataset", "test/pendulum/random-v0", "-n", "20", "-params", "learning_starts:10", "-f", str(tmp_path)]
+    manager = run_train([*common, "--env-kwargs", "g:9.0", "--eval-env-kwargs", "max_episode_steps:100", *QUICK])
+    assert manager is not None
+    assert manager.env_kwargs == {"g": 9.0} and manager.eval_env_kwargs == {"g": 9.0, "max_episode_steps": 100}
+    manager = run_train([*common, "--env-kwargs", "g:9.0", *QUICK])
+    assert manager is not None and manager.eval_env_kwargs == {"g": 9.0}
+
 
 # ---------------------------------------------------------------- registration and naming
 
@@ -260,9 +276,14 @@ def test_experiment_from_dataset(pendulum_dataset):
     env = gym.make("InvertedPendulum-v5", max_episode_steps=20)
     write_episodes("test/inverted/random-v0", rollout_episodes(env, 1), env.observation_space, env.action_space, env=env)
     assert prepare_experiment(["--dataset", "test/inverted/random-v0"]).entry_key == "default"
-    # An entry of a dataset that is not stored locally gives its env
+    # A dataset that is not stored locally: an error before RL Zoo makes a run folder, unless training downloads it
     with pytest.warns(UserWarning, match="not in the local Minari store"):
-        assert prepare_experiment(["--dataset", "D4RL/pen/expert-v2"]).env_id == "AdroitHandPen-v1"
+        with pytest.raises(FileNotFoundError, match=r"'D4RL/pen/expert-v2' is not in the local.*minari download"):
+            prepare_experiment(["--dataset", "D4RL/pen/expert-v2"])
+    # then its entry gives its env
+    with pytest.warns(UserWarning, match="not in the local Minari store"):
+        download = ["--dataset", "D4RL/pen/expert-v2", "-params", "download_dataset:True"]
+        assert prepare_experiment(download).env_id == "AdroitHandPen-v1"
 
 
 def test_environment_arguments_from_dataset():
@@ -333,7 +354,7 @@ OPTIMIZE = ["-optimize", "-n", "100", *BUDGET, "--no-optim-plots"]
 
 
 def test_optimize_two_trials(pendulum_dataset, tmp_path):
-    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    storage = f"sqlite:///{tmp_path / 'optuna' / 'study.db'}"  # a folder that does not exist yet, as in docs/zoo.md
     args = ["--dataset", "test/pendulum/random-v0", *OPTIMIZE, "--storage", storage, "--study-name", "moorl-test"]
     run_train([*args, "--n-trials", "2", "-f", str(tmp_path), *QUICK])
     study = optuna.load_study(storage=storage, study_name="moorl-test")

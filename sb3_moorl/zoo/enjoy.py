@@ -25,10 +25,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from sb3_moorl.datasets.sb3_models import read_model_data
 from sb3_moorl.datasets.scoring import normalized_score
 from sb3_moorl.zoo.experiment import RUN_SEPARATOR, RunName, dataset_slug
-from sb3_moorl.zoo.hyperparams import read_dataset_info
+from sb3_moorl.zoo.hyperparams import read_dataset_info, saved_dataset_id
 from sb3_moorl.zoo.registration import ALGO_NAME, register_moorl
 from sb3_moorl.zoo.utils import command_line, patched
 
@@ -118,15 +117,6 @@ def saved_env_id(folder: str, algo: str, dataset_id: str, exp_id: int = 0) -> st
         # Written by RL Zoo (yaml.dump of an OrderedDict)
         saved_args = yaml.load(file, Loader=yaml.UnsafeLoader)
     return saved_args.get("env")
-
-
-def saved_dataset_id(model_path: str) -> str | None:
-    """
-    :param model_path: A saved MOORL model (.zip)
-    :return: Its ``offline_dataset_id``, read without loading the model
-    """
-    dataset_id = read_model_data(model_path).get("offline_dataset_id")
-    return dataset_id if isinstance(dataset_id, str) else None
 
 
 def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:

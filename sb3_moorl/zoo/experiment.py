@@ -135,8 +135,9 @@ class MOORLExperimentManager(ExperimentManager):
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> tuple[dict[str, Any], Any, Any, Any]:
         hyperparams, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(hyperparams)
-        if self._eval_env_kwargs_args is None:
-            self.eval_env_kwargs = self.env_kwargs
+        # The evaluation environment is the training one (the dataset's task: maze, goal, ...) with --eval-env-kwargs
+        # on top, not in place of it
+        self.eval_env_kwargs = {**self.env_kwargs, **(self._eval_env_kwargs_args or {})}
         return constructor_hyperparams(hyperparams), env_wrapper, callbacks, vec_env_wrapper
 
     def create_callbacks(self) -> None:
@@ -189,6 +190,9 @@ class MOORLExperimentManager(ExperimentManager):
                 "its name, and without one each run creates a study of its own."
             )
         url = self.storage
+        if url.startswith("sqlite:///") and (folder := os.path.dirname(url[len("sqlite:///") :])):
+            # SQLite makes the database file, not its folder (RL Zoo makes a journal's folder too)
+            os.makedirs(folder, exist_ok=True)
         storage = create_storage(url, heartbeat_interval=self.heartbeat_interval)
         create_study_safely(storage, self.study_name)
         create_study = optuna.create_study

@@ -19,6 +19,7 @@ from gymnasium.envs.registration import EnvSpec
 from rl_zoo3.utils import get_class_by_name
 from stable_baselines3.common.utils import LinearSchedule
 
+from sb3_moorl.datasets.sb3_models import read_model_data
 from sb3_moorl.datasets.scoring import read_reference_scores
 from sb3_moorl.datasets.store import minari_store
 
@@ -157,6 +158,15 @@ def spec_env_kwargs(spec: EnvSpec) -> dict[str, Any]:
     if spec.max_episode_steps is not None and (registered is None or registered.max_episode_steps != spec.max_episode_steps):
         kwargs["max_episode_steps"] = spec.max_episode_steps
     return kwargs
+
+
+def saved_dataset_id(model_path: str) -> str | None:
+    """
+    :param model_path: A saved MOORL model (.zip)
+    :return: Its ``offline_dataset_id``, read without loading the model
+    """
+    dataset_id = read_model_data(model_path).get("offline_dataset_id")
+    return dataset_id if isinstance(dataset_id, str) else None
 
 
 def read_dataset_info(dataset_id: str) -> DatasetInfo | None:

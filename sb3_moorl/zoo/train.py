@@ -14,6 +14,7 @@ dataset's entry of the ``-conf`` file (default ``zoo_hyperparams/moorl.yml``), e
 
 import argparse
 import contextlib
+import os
 import sys
 import types
 import warnings
@@ -23,6 +24,7 @@ from typing import Any
 
 from rl_zoo3.utils import StoreDict
 
+from sb3_moorl.datasets.store import minari_store
 from sb3_moorl.zoo.distributed import DEFAULT_HEARTBEAT_INTERVAL
 from sb3_moorl.zoo.experiment import MOORLExperimentManager
 from sb3_moorl.zoo.hyperparams import (
@@ -31,6 +33,7 @@ from sb3_moorl.zoo.hyperparams import (
     load_config,
     read_dataset_info,
     resolve_env,
+    saved_dataset_id,
     select_entry,
 )
 from sb3_moorl.zoo.registration import ALGO_NAME, register_moorl
@@ -100,6 +103,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _trained_agent(zoo_argv: Sequence[str]) -> str | None:
+    """The model file RL Zoo's ``-i`` / ``--trained-agent`` continues, where it exists."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-i", "--trained-agent", default="")
+    path = parser.parse_known_args(zoo_argv)[0].trained_agent
+    return path if path.endswith(".zip") and os.path.isfile(path) else None
+
+
+def _zoo_params(zoo_argv: Sequence[str], hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The entry's hyperparameters with RL Zoo's ``-params`` overrides of the command line on top."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict, default={})
+    return {**hyperparams, **parser.parse_known_args(zoo_argv)[0].hyperparams}
+
+
 def prepare_experiment(argv: Sequence[str]) -> Experiment:
     """
     Resolve the environment, the dataset and the hyperparameter entry of a ``moorl-train`` command line.
@@ -113,6 +131,13 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
     config = load_config(conf_file)
 
     dataset_id: str | None = args.dataset
+    trained_agent = _trained_agent(rest)
+    saved = saved_dataset_id(trained_agent) if trained_agent else None
+    if dataset_id is None and saved is not None:
+        # -i without --dataset: the run goes on with its dataset (its run folder, scores and VecNormalize statistics)
+        dataset_id = saved
+    elif dataset_id is not None and saved is not None and saved != dataset_id:
+        warnings.warn(f"--dataset {dataset_id!r} is not the dataset the model of -i was trained on ({saved!r})")
     dataset = read_dataset_info(dataset_id) if dataset_id is not None else None
     env_id: str | None = args.env
     if env_id is None:
@@ -128,6 +153,13 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
         dataset = read_dataset_info(dataset_id) if dataset_id is not None else None
     else:
         hyperparams["offline_dataset"] = dataset_id
+    if dataset_id is not None and dataset is None and not _zoo_params(rest, hyperparams).get("download_dataset"):
+        # Training reads the dataset at its start: say so now, before RL Zoo makes the run's folder
+        raise FileNotFoundError(
+            f"Offline dataset {dataset_id!r} is not in the local Minari store ({minari_store()}); check the id. "
+            f"Download it first (`minari download {dataset_id}`), point MINARI_DATASETS_PATH at a folder that holds "
+            "it, or let training download it (`-params download_dataset:True`)."
+        )
     if entry_key == dataset_id and entry_env is not None and entry_env != env_id:
         warnings.warn(f"Entry {entry_key!r} is for env {entry_env!r}, running it on {env_id!r}")
 
