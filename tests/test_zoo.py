@@ -12,6 +12,7 @@ import minari
 import numpy as np
 import optuna
 import pytest
+import yaml
 from conftest import rollout_episodes, write_episodes
 from minari.data_collector import EpisodeBuffer
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
@@ -135,6 +136,21 @@ def test_unknown_dataset_of_a_known_env(env_id, tmp_path):
     assert entry["policy"] == next(CONFIG[k]["policy"] for k in DATASET_KEYS if CONFIG[k]["env"] == env_id)
     manager = run_train(["--dataset", dataset_id, "-n", "1", "--eval-freq", "-1", "-f", str(tmp_path), *QUICK])
     assert manager is not None
+
+
+def test_conf_file_as_rl_zoo_reads_it(pendulum_dataset, tmp_path, monkeypatch):
+    """-conf: a YAML file, a Python file defining `hyperparams`, or an importable module (RL Zoo's three forms)."""
+    entries = {"Pendulum-v1": {"policy": "MlpPolicy", "n_timesteps": 1000, "inner_steps": 2}}
+    (tmp_path / "moorl_conf.py").write_text(f"hyperparams = {entries!r}\n")
+    with open(tmp_path / "moorl_conf.yml", "w") as file:
+        yaml.safe_dump(entries, file)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for conf in (str(tmp_path / "moorl_conf.py"), str(tmp_path / "moorl_conf.yml"), "moorl_conf"):
+        experiment = prepare_experiment(["--dataset", "test/pendulum/random-v0", "-conf", conf])
+        assert experiment.entry_key == "Pendulum-v1" and experiment.hyperparams["inner_steps"] == 2, conf
+    (tmp_path / "empty_conf.py").write_text("settings = {}\n")
+    with pytest.raises(ValueError, match=r"must define a dictionary `hyperparams`"):
+        prepare_experiment(["--dataset", "test/pendulum/random-v0", "-conf", str(tmp_path / "empty_conf.py")])
 
 
 def test_select_entry():

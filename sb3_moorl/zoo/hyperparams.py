@@ -6,6 +6,7 @@ An experiment is an (environment, dataset) pair. Its entry is found by dataset i
 """
 
 import copy
+import importlib
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -60,11 +61,23 @@ def default_config_path() -> str:
 
 def load_config(path: str) -> dict[str, dict[str, Any]]:
     """
-    :param path: A YAML file of hyperparameter entries
+    Read a hyperparameter file as RL Zoo's ``-conf`` does: a YAML file, a Python file defining ``hyperparams``, or
+    the name of an importable module that defines it.
+
+    :param path: The file (``.yml``, ``.yaml``, ``.py``) or module name
     :return: Its entries, by key
     """
-    with open(path) as file:
-        config = yaml.safe_load(file)
+    if path.endswith((".yml", ".yaml")):
+        with open(path) as file:
+            config = yaml.safe_load(file)
+    elif path.endswith(".py"):
+        namespace: dict[str, Any] = {}
+        exec(Path(path).read_text(), namespace)  # as RL Zoo: the user's own file
+        if "hyperparams" not in namespace:
+            raise ValueError(f"{path} must define a dictionary `hyperparams`, as RL Zoo's -conf Python files do")
+        config = namespace["hyperparams"]
+    else:
+        config = getattr(importlib.import_module(path), "hyperparams", None)
     if not isinstance(config, dict) or not all(isinstance(entry, dict) for entry in config.values()):
         raise ValueError(f"{path} must map dataset ids, environment ids or 'default' to dictionaries of hyperparameters")
     return config
