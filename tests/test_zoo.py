@@ -20,11 +20,13 @@ from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.utils import LinearSchedule
 
+import sb3_moorl.zoo.enjoy
 from sb3_moorl import MOORL
 from sb3_moorl.zoo.enjoy import run_enjoy, saved_dataset_id
 from sb3_moorl.zoo.experiment import RunName, dataset_slug
 from sb3_moorl.zoo.hyperparams import (
     ENTRY_KEYS,
+    DatasetInfo,
     ZOO_KEYS,
     constructor_hyperparams,
     default_config_path,
@@ -330,7 +332,7 @@ def test_help(capsys):
 # ---------------------------------------------------------------- train -> saved model -> enjoy
 
 
-def test_train_then_enjoy(ref_dataset, tmp_path, monkeypatch):
+def test_train_then_enjoy(ref_dataset, tmp_path, monkeypatch, capsys):
     manager = run_train(
         [
             "--dataset",
@@ -354,6 +356,17 @@ def test_train_then_enjoy(ref_dataset, tmp_path, monkeypatch):
     assert result.model.replay_buffer.buffer_size == 1
     expected = 100 * (np.array(result.episode_returns) + 1400) / 1250
     np.testing.assert_allclose(result.normalized_scores, expected)
+
+    # --env without --dataset, where every run of the env has a dataset: the error names the datasets
+    with pytest.raises(SystemExit):
+        run_enjoy(["--env", "Pendulum-v1", "-f", str(tmp_path), "--no-render", "-n", "10"])
+    assert f"pass --dataset {REF_DATASET}" in capsys.readouterr().err
+    # The run's own environment (its args.yml) comes before the dataset's
+    other_env = DatasetInfo(REF_DATASET, env_id="CartPole-v1", env_kwargs={}, ref_min_score=None, ref_max_score=None)
+    with monkeypatch.context() as patch:
+        patch.setattr(sb3_moorl.zoo.enjoy, "read_dataset_info", lambda dataset_id: other_env)
+        result = run_enjoy(["--dataset", REF_DATASET, "-f", str(tmp_path), "--no-render", "-n", "200", "--verbose", "0"])
+    assert result is not None and result.model_path.startswith(run) and len(result.episode_returns) == 1
 
     # Without the dataset on disk: the environment comes from the run's saved arguments, no normalised score
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "empty"))

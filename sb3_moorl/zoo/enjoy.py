@@ -25,6 +25,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from rl_zoo3.utils import EnvironmentName
+
 from sb3_moorl.datasets.scoring import normalized_score
 from sb3_moorl.zoo.experiment import RUN_SEPARATOR, RunName, dataset_slug
 from sb3_moorl.zoo.hyperparams import read_dataset_info, saved_dataset_id
@@ -92,6 +94,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _runs(folder: str, algo: str, name: str) -> dict[int, str]:
+    """The run folders ``<folder>/<algo>/<name>_<id>`` by id."""
+    runs: dict[int, str] = {}
+    for path in glob.glob(os.path.join(glob.escape(os.path.join(folder, algo)), f"{glob.escape(name)}_[0-9]*")):
+        run_name, _, run_id = os.path.basename(path).rpartition("_")
+        if run_id.isdigit() and run_name == name:
+            runs[int(run_id)] = path
+    return runs
+
+
+def _saved_args(run: str) -> dict[str, Any] | None:
+    args_path = os.path.join(run, os.path.basename(run).rpartition("_")[0], "args.yml")
+    if not os.path.isfile(args_path):
+        return None
+    with open(args_path) as file:
+        # Written by RL Zoo (yaml.dump of an OrderedDict)
+        return dict(yaml.load(file, Loader=yaml.UnsafeLoader))
+
+
+def _datasets_of_runs(folder: str, algo: str, env_id: str) -> list[str]:
+    """The datasets of the runs of an environment, read from their ``args.yml``, newest run first."""
+    prefix = f"{EnvironmentName(env_id)}{RUN_SEPARATOR}"
+    paths = glob.glob(os.path.join(glob.escape(os.path.join(folder, algo)), f"{glob.escape(prefix)}*_[0-9]*"))
+    datasets: list[str] = []
+    for path in sorted(paths, key=os.path.getmtime, reverse=True):
+        saved = _saved_args(path)
+        dataset = None if saved is None else saved.get("dataset")
+        if isinstance(dataset, str) and saved is not None and saved.get("env") == env_id and dataset not in datasets:
+            datasets.append(dataset)
+    return datasets
+
+
 def saved_env_id(folder: str, algo: str, dataset_id: str, exp_id: int = 0) -> str | None:
     """
     The environment of the runs of a dataset, read from a run's ``args.yml``.
@@ -108,15 +142,8 @@ def saved_env_id(folder: str, algo: str, dataset_id: str, exp_id: int = 0) -> st
         if run_id.isdigit() and name.endswith(f"{RUN_SEPARATOR}{dataset_slug(dataset_id)}"):
             runs[int(run_id)] = path
     run = runs.get(exp_id if exp_id > 0 else max(runs, default=-1))
-    if run is None:
-        return None
-    args_path = os.path.join(run, os.path.basename(run).rpartition("_")[0], "args.yml")
-    if not os.path.isfile(args_path):
-        return None
-    with open(args_path) as file:
-        # Written by RL Zoo (yaml.dump of an OrderedDict)
-        saved_args = yaml.load(file, Loader=yaml.UnsafeLoader)
-    return saved_args.get("env")
+    saved = None if run is None else _saved_args(run)
+    return None if saved is None else saved.get("env")
 
 
 def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
@@ -147,11 +174,20 @@ def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
     if env_id is None:
         if dataset_id is None:
             parser.error("give the model's --dataset (or --env)")
-        info = read_dataset_info(dataset_id)
-        env_id = info.env_id if info is not None else None
-        env_id = env_id or saved_env_id(args.folder, args.algo, dataset_id, args.exp_id)
+        # The environment of the run itself (it may differ from the dataset's), else the dataset's
+        env_id = saved_env_id(args.folder, args.algo, dataset_id, args.exp_id)
+        if env_id is None:
+            info = read_dataset_info(dataset_id)
+            env_id = info.env_id if info is not None else None
         if env_id is None:
             parser.error(f"no run of dataset {dataset_id!r} in {args.folder}/{args.algo}, and it is not stored locally")
+    elif dataset_id is None and not _runs(args.folder, args.algo, str(EnvironmentName(env_id))):
+        datasets = _datasets_of_runs(args.folder, args.algo, env_id)
+        if datasets:
+            parser.error(
+                f"no run of {env_id} without a dataset in {args.folder}/{args.algo}; its runs are of the datasets "
+                f"{', '.join(datasets)}: pass --dataset {datasets[0]}"
+            )
 
     model_paths: list[str] = []
     recorders: list[EpisodeRecorder] = []
