@@ -252,6 +252,19 @@ def test_eval_env_kwargs_go_on_top_of_the_training_ones(pendulum_dataset, tmp_pa
     assert manager is not None and manager.eval_env_kwargs == {"g": 9.0}
 
 
+def test_continuing_a_normalised_run_keeps_normalising(pendulum_dataset, tmp_path):
+    """-i without `normalize` repeated: the continuation saves its VecNormalize statistics and records `normalize`."""
+    common = ["--dataset", "test/pendulum/random-v0", "--eval-freq", "-1", "-f", str(tmp_path), *QUICK]
+    params = ["-params", "learning_starts:20", "batch_size:16", "meta_horizon:100"]
+    first = run_train([*common, "-n", "40", *params, "normalize:True"])
+    assert first is not None and os.path.isfile(os.path.join(first.params_path, "vecnormalize.pkl"))
+    second = run_train([*common, "-n", "20", *params, "-i", os.path.join(first.save_path, f"{first.env_name}.zip")])
+    assert second is not None and second.normalize
+    assert os.path.isfile(os.path.join(second.params_path, "vecnormalize.pkl"))
+    with open(os.path.join(second.params_path, "config.yml")) as file:
+        assert dict(yaml.load(file, Loader=yaml.UnsafeLoader))["normalize"] is True
+
+
 # ---------------------------------------------------------------- registration and naming
 
 

@@ -4,6 +4,7 @@ import os
 from typing import Any, cast
 
 import optuna
+import yaml
 from huggingface_sb3 import EnvironmentName
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
 from rl_zoo3.exp_manager import ExperimentManager
@@ -57,6 +58,15 @@ class RunName(EnvironmentName):
 
     def __getnewargs__(self) -> tuple[str, str | None]:  # type: ignore[override]
         return (self.gym_id, self.dataset_id)
+
+
+def _saved_config(params_path: str) -> dict[str, Any]:
+    """A run's ``config.yml`` (RL Zoo's dump of an OrderedDict), empty where there is none."""
+    path = os.path.join(params_path, "config.yml")
+    if not os.path.isfile(path):
+        return {}
+    with open(path) as file:
+        return dict(yaml.load(file, Loader=yaml.UnsafeLoader))
 
 
 class _ContinuedTraining:
@@ -132,6 +142,16 @@ class MOORLExperimentManager(ExperimentManager):
         args.dataset = dataset_id
         if conf_file is not None:
             args.conf_file = conf_file
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        hyperparams, saved_hyperparams = super().read_hyperparameters()
+        first_run = os.path.join(os.path.dirname(self.trained_agent), self.env_name)
+        if self.continue_training and "normalize" not in hyperparams and os.path.isfile(f"{first_run}/vecnormalize.pkl"):
+            # RL Zoo loads the first run's statistics, but without `normalize` repeated it neither saves them nor
+            # records `normalize` in config.yml (so enjoy would not load them): normalise as the first run did
+            normalize = _saved_config(first_run).get("normalize", True)
+            hyperparams["normalize"] = saved_hyperparams["normalize"] = normalize
+        return hyperparams, saved_hyperparams
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> tuple[dict[str, Any], Any, Any, Any]:
         hyperparams, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(hyperparams)
