@@ -130,3 +130,5 @@ def test_positional_arguments_are_eval_callbacks():
     assert callback.callback_on_new_best is on_new_best and callback.n_eval_episodes == 3 and callback.eval_freq == 7
     with pytest.raises(TypeError):
         NormalizedScoreEvalCallback(CountingEnv(), None, None, 5, 100, None, None, True, False, 1, True, 0.0)  # type: ignore[misc]
+    with pytest.raises(TypeError, match=r"pass the reference scores by keyword \(ref_min_score=\.\.\., ref_max_score"):
+        NormalizedScoreEvalCallback(CountingEnv(), -1500.0, -150.0)  # type: ignore[arg-type]

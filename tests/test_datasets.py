@@ -347,7 +347,7 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
     collect_dataset(
         "Pendulum-v1", None, n_steps=200, dataset_id="test/p/low-gravity-v0", quality="random", env_kwargs={"g": 2.0}, **FAST
     )
-    with pytest.raises(ValueError, match=r"Pendulum-v1 made with other arguments \(g: None against 2\.0\)"):
+    with pytest.raises(ValueError, match=r"Pendulum-v1 made with other arguments \(g: <default> against 2\.0\)"):
         combine_datasets(["test/p/cut-v0", "test/p/low-gravity-v0"], "test/p/other-v0")
 
 
@@ -395,6 +395,13 @@ def test_settings_that_would_fail_late_are_refused_first(setting, message):
     arguments = {**FAST, **setting}
     with pytest.raises(ValueError, match=re.escape(message)):
         collect_dataset("Pendulum-v1", None, n_steps=10, dataset_id="test/x-v0", quality="random", **arguments)
+    assert not dataset_exists("test/x-v0")
+
+
+def test_a_teacher_outside_the_bounds_fails_at_its_first_action():
+    """Not after the whole collection, at the writer: the error names the teacher and the fix."""
+    with pytest.raises(ValueError, match=r"Teacher 'callable' gave the action \[3\.\] outside.*clip its actions"):
+        collect_dataset("Pendulum-v1", lambda obs: np.array([3.0]), n_steps=10, dataset_id="test/x-v0", **FAST)
     assert not dataset_exists("test/x-v0")
 
 

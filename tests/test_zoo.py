@@ -22,7 +22,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 import sb3_moorl.zoo.enjoy
 from sb3_moorl import MOORL
-from sb3_moorl.zoo.enjoy import run_enjoy, saved_dataset_id
+from sb3_moorl.zoo.enjoy import run_enjoy, saved_dataset_id, saved_env_ids
 from sb3_moorl.zoo.experiment import RunName, dataset_slug
 from sb3_moorl.zoo.hyperparams import (
     ENTRY_KEYS,
@@ -307,14 +307,28 @@ def test_experiment_from_dataset(pendulum_dataset):
     env = gym.make("InvertedPendulum-v5", max_episode_steps=20)
     write_episodes("test/inverted/random-v0", rollout_episodes(env, 1), env.observation_space, env.action_space, env=env)
     assert prepare_experiment(["--dataset", "test/inverted/random-v0"]).entry_key == "default"
-    # A dataset that is not stored locally: an error before RL Zoo makes a run folder, unless training downloads it
-    with pytest.warns(UserWarning, match="not in the local Minari store"):
-        with pytest.raises(FileNotFoundError, match=r"'D4RL/pen/expert-v2' is not in the local.*minari download"):
-            prepare_experiment(["--dataset", "D4RL/pen/expert-v2"])
-    # then its entry gives its env
-    with pytest.warns(UserWarning, match="not in the local Minari store"):
-        download = ["--dataset", "D4RL/pen/expert-v2", "-params", "download_dataset:True"]
-        assert prepare_experiment(download).env_id == "AdroitHandPen-v1"
+    # A dataset that is not stored locally: an error before RL Zoo makes a run folder (and before any advice to pass
+    # --env for an id without an entry), unless training downloads it
+    for dataset_id in ("D4RL/pen/expert-v2", "nobody/nothing/missing-v0"):
+        with pytest.raises(FileNotFoundError, match=rf"'{dataset_id}' is not in the local.*check the id.*minari download"):
+            prepare_experiment(["--dataset", dataset_id])
+    # downloading (-params, abbreviated as RL Zoo's parser allows): its entry gives its env
+    for flag in ("-params", "--hyper"):
+        with pytest.warns(UserWarning, match="not in the local Minari store"):
+            download = ["--dataset", "D4RL/pen/expert-v2", flag, "download_dataset:True"]
+            assert prepare_experiment(download).env_id == "AdroitHandPen-v1"
+
+
+def test_a_continued_model_that_downloads_its_dataset(tmp_path):
+    """-i on a model saved with download_dataset=True: its dataset may be missing, it is downloaded at learn()."""
+    model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="nobody/pendulum/missing-v0", download_dataset=True)
+    model.save(tmp_path / "model.zip")
+    experiment = prepare_experiment(["--env", "Pendulum-v1", "-i", str(tmp_path / "model.zip")])
+    assert experiment.dataset_id == "nobody/pendulum/missing-v0" and experiment.dataset is None
+    plain = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="nobody/pendulum/missing-v0")
+    plain.save(tmp_path / "plain.zip")
+    with pytest.raises(FileNotFoundError, match="not in the local Minari store"):
+        prepare_experiment(["--env", "Pendulum-v1", "-i", str(tmp_path / "plain.zip")])
 
 
 def test_environment_arguments_from_dataset():
@@ -385,6 +399,29 @@ def test_train_then_enjoy(ref_dataset, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "empty"))
     result = run_enjoy(["--dataset", REF_DATASET, "-f", str(tmp_path), "--no-render", "-n", "200", "--verbose", "0"])
     assert result is not None and len(result.episode_returns) == 1 and result.normalized_scores is None
+
+
+def _fake_run(folder, env_id: str, dataset_id: str, run_id: int) -> None:
+    name = f"{env_id}__{dataset_slug(dataset_id)}"
+    params = folder / "moorl" / f"{name}_{run_id}" / name
+    params.mkdir(parents=True)
+    (params / "args.yml").write_text(yaml.safe_dump({"env": env_id, "dataset": dataset_id}))
+
+
+def test_enjoy_finds_the_environment_of_a_datasets_runs(tmp_path, capsys):
+    """Run ids are numbered per environment: the runs of a dataset are grouped by environment before one is chosen."""
+    for run_id in (1, 2, 3):
+        _fake_run(tmp_path, "Pendulum-v1", "test/elsewhere-v0", run_id)
+    _fake_run(tmp_path, "MountainCarContinuous-v0", "test/elsewhere-v0", 1)
+    _fake_run(tmp_path, "Pendulum-v1", "test/alone-v0", 1)
+    folder = str(tmp_path)
+    assert saved_env_ids(folder, "moorl", "test/elsewhere-v0") == ["MountainCarContinuous-v0", "Pendulum-v1"]
+    assert saved_env_ids(folder, "moorl", "test/alone-v0") == ["Pendulum-v1"]
+    assert saved_env_ids(folder, "moorl", "test/none-v0") == []
+    # not stored locally, runs on two environments: --env is asked for, before any model is looked for
+    with pytest.raises(SystemExit):
+        run_enjoy(["--dataset", "test/elsewhere-v0", "-f", folder, "--exp-id", "1", "--no-render"])
+    assert "has runs on several environments (MountainCarContinuous-v0, Pendulum-v1): pass --env" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------- hyperparameter search

@@ -94,6 +94,22 @@ def _new_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(2**31 - 1))
 
 
+def _check_action(teacher: Teacher, action: Any, low: np.ndarray, high: np.ndarray) -> None:
+    """Fail at the first action the dataset writer (and training) would refuse, not after the whole collection."""
+    from sb3_moorl.offline.buffer import ACTION_BOUND_TOLERANCE
+
+    values = np.asarray(action, dtype=np.float64)
+    if (
+        not np.all(np.isfinite(values))
+        or np.any(values < low - ACTION_BOUND_TOLERANCE)
+        or np.any(values > high + ACTION_BOUND_TOLERANCE)
+    ):
+        raise ValueError(
+            f"Teacher {teacher.name!r} gave the action {values} outside the action space's bounds [{low}, {high}], "
+            "which datasets and training refuse: clip its actions (np.clip(action, low, high)) in the policy."
+        )
+
+
 def rollout(
     env: gym.Env,
     teacher: Teacher,
@@ -130,6 +146,8 @@ def rollout(
     unit = "step" if n_steps is not None else "episode"
     bar = tqdm(total=n_steps if n_steps is not None else n_episodes, desc=desc, disable=not progress, unit=unit)
     returns: list[float] = []
+    space = env.action_space
+    bounds = (space.low, space.high) if isinstance(space, gym.spaces.Box) else None
     while (n_steps is not None and total < n_steps) or (n_episodes is not None and len(episodes) < n_episodes):
         episode_seed = _new_seed(reset_rng)
         obs, info = env.reset(seed=episode_seed)
@@ -138,6 +156,8 @@ def rollout(
         cut = False
         while True:
             action = teacher(obs)
+            if bounds is not None:
+                _check_action(teacher, action, *bounds)
             obs, reward, terminated, truncated, info = env.step(action)
             episode.add(action, obs, float(reward), terminated, truncated, info)
             total += 1

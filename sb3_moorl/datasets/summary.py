@@ -12,8 +12,8 @@ import minari
 import numpy as np
 
 from sb3_moorl.datasets.scoring import normalized_score, read_reference_scores
-from sb3_moorl.datasets.writer import COLLECTION_METADATA_KEY
-from sb3_moorl.offline.loading import load_minari_dataset
+from sb3_moorl.datasets.store import minari_store
+from sb3_moorl.datasets.writer import COLLECTION_METADATA_KEY, dataset_exists
 
 # Entries of the collection metadata that are too long for the summary's "made with" line
 _NOT_SUMMARISED = ("cut_episodes", "calibration", "sources", "target", "training")
@@ -93,7 +93,13 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
     :return: The summary
     """
     if isinstance(dataset, str):
-        dataset = load_minari_dataset(dataset)
+        if not dataset_exists(dataset):
+            raise FileNotFoundError(
+                f"No local Minari dataset {dataset!r} in {minari_store()}: download it (`minari download {dataset}`), "
+                "point MINARI_DATASETS_PATH at a folder that holds it, or build it with "
+                "`python -m sb3_moorl.datasets collect ...`."
+            )
+        dataset = minari.load_dataset(dataset)
     metadata = dataset.storage.metadata
     collection = dict(metadata.get(COLLECTION_METADATA_KEY) or {})
     cut = set(collection.get("cut_episodes", []))

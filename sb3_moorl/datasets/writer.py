@@ -368,7 +368,11 @@ def _check_same_environment(first: minari.MinariDataset, other: minari.MinariDat
     settings_b = {"max_episode_steps": other.env_spec.max_episode_steps, **other.env_spec.kwargs}
     differ = sorted(key for key in settings_a.keys() | settings_b.keys() if settings_a.get(key) != settings_b.get(key))
     if differ:
-        details = ", ".join(f"{key}: {settings_a.get(key)!r} against {settings_b.get(key)!r}" for key in differ)
+
+        def shown(settings: dict[str, Any], key: str) -> str:
+            return repr(settings[key]) if key in settings else "<default>"  # the registration's value
+
+        details = ", ".join(f"{key}: {shown(settings_a, key)} against {shown(settings_b, key)}" for key in differ)
         raise ValueError(
             f"Datasets {first.id!r} and {other.id!r} come from {env_a} made with other arguments ({details}): "
             "their transitions follow other dynamics or rewards."

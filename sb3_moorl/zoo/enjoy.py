@@ -6,7 +6,8 @@ Every RL Zoo enjoy flag works (``-f``, ``--exp-id``, ``-n``, ``--no-render``, ``
 
     python -m sb3_moorl.enjoy --dataset mujoco/hopper/medium-v0 -f logs --no-render -n 5000
 
-``--algo`` defaults to ``moorl`` and ``-f`` to ``logs``; the environment defaults to the dataset's. After the
+``--algo`` defaults to ``moorl`` and ``-f`` to ``logs``; the environment defaults to the dataset's, or to the one
+environment of the dataset's runs (their ``args.yml``) where those runs are on another. After the
 episodes, the D4RL normalised score (x100) is reported when the model's dataset (its ``offline_dataset_id``) is
 stored locally with reference scores (``ref_min_score`` / ``ref_max_score``).
 """
@@ -25,7 +26,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from rl_zoo3.utils import EnvironmentName
+from huggingface_sb3 import EnvironmentName
 
 from sb3_moorl.datasets.scoring import normalized_score
 from sb3_moorl.zoo.experiment import RUN_SEPARATOR, RunName, dataset_slug
@@ -87,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="RL Zoo's enjoy for MOORL. Options read here (all of RL Zoo's enjoy options work too):",
     )
     parser.add_argument("--dataset", default=None, help="Minari dataset id the model was trained with (names its runs)")
-    parser.add_argument("--env", default=None, help="environment id (default: the dataset's)")
+    parser.add_argument("--env", default=None, help="environment id (default: the dataset's, or that of its runs)")
     parser.add_argument("--algo", default=ALGO_NAME, help="RL algorithm (default: moorl)")
     parser.add_argument("-f", "--folder", default="logs", help="log folder (default: logs)")
     parser.add_argument("--exp-id", type=int, default=0, help="run id (default: 0, the latest)")
@@ -126,24 +127,30 @@ def _datasets_of_runs(folder: str, algo: str, env_id: str) -> list[str]:
     return datasets
 
 
-def saved_env_id(folder: str, algo: str, dataset_id: str, exp_id: int = 0) -> str | None:
+def saved_env_ids(folder: str, algo: str, dataset_id: str) -> list[str]:
     """
-    The environment of the runs of a dataset, read from a run's ``args.yml``.
+    The environments of the runs of a dataset, read from each environment's latest run's ``args.yml`` (run ids are
+    numbered per environment, so the runs are grouped by environment first).
 
     :param folder: The log folder
     :param algo: The algorithm
     :param dataset_id: The dataset id
-    :param exp_id: The run id (0: the latest)
-    :return: The environment id, None when no run of this dataset is found
+    :return: The environment ids, in name order; empty when no run of this dataset is found
     """
-    runs: dict[int, str] = {}
-    for path in glob.glob(os.path.join(folder, algo, f"*{RUN_SEPARATOR}{dataset_slug(dataset_id)}_[0-9]*")):
+    suffix = f"{RUN_SEPARATOR}{dataset_slug(dataset_id)}"
+    names = set()
+    for path in glob.glob(os.path.join(glob.escape(os.path.join(folder, algo)), f"*{glob.escape(suffix)}_[0-9]*")):
         name, _, run_id = os.path.basename(path).rpartition("_")
-        if run_id.isdigit() and name.endswith(f"{RUN_SEPARATOR}{dataset_slug(dataset_id)}"):
-            runs[int(run_id)] = path
-    run = runs.get(exp_id if exp_id > 0 else max(runs, default=-1))
-    saved = None if run is None else _saved_args(run)
-    return None if saved is None else saved.get("env")
+        if run_id.isdigit() and name.endswith(suffix):
+            names.add(name)
+    env_ids = []
+    for name in sorted(names):
+        runs = _runs(folder, algo, name)
+        saved = _saved_args(runs[max(runs)]) if runs else None
+        env_id = None if saved is None else saved.get("env")
+        if isinstance(env_id, str) and env_id not in env_ids:
+            env_ids.append(env_id)
+    return env_ids
 
 
 def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
@@ -174,12 +181,18 @@ def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
     if env_id is None:
         if dataset_id is None:
             parser.error("give the model's --dataset (or --env)")
-        # The environment of the run itself (it may differ from the dataset's), else the dataset's
-        env_id = saved_env_id(args.folder, args.algo, dataset_id, args.exp_id)
-        if env_id is None:
-            info = read_dataset_info(dataset_id)
-            env_id = info.env_id if info is not None else None
-        if env_id is None:
+        # The dataset's environment where it has runs of the dataset (or none has), else the one environment of
+        # the dataset's runs (their args.yml): a run may be on another environment than the dataset's
+        info = read_dataset_info(dataset_id)
+        dataset_env = info.env_id if info is not None else None
+        run_envs = saved_env_ids(args.folder, args.algo, dataset_id)
+        if dataset_env is not None and (dataset_env in run_envs or not run_envs):
+            env_id = dataset_env
+        elif len(run_envs) == 1:
+            env_id = run_envs[0]
+        elif run_envs:
+            parser.error(f"dataset {dataset_id!r} has runs on several environments ({', '.join(run_envs)}): pass --env")
+        else:
             parser.error(f"no run of dataset {dataset_id!r} in {args.folder}/{args.algo}, and it is not stored locally")
     elif dataset_id is None and not _runs(args.folder, args.algo, str(EnvironmentName(env_id))):
         datasets = _datasets_of_runs(args.folder, args.algo, env_id)

@@ -24,6 +24,7 @@ from typing import Any
 
 from rl_zoo3.utils import StoreDict
 
+from sb3_moorl.datasets.sb3_models import read_model_data
 from sb3_moorl.datasets.store import minari_store
 from sb3_moorl.zoo.distributed import DEFAULT_HEARTBEAT_INTERVAL
 from sb3_moorl.zoo.experiment import MOORLExperimentManager
@@ -105,15 +106,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _trained_agent(zoo_argv: Sequence[str]) -> str | None:
     """The model file RL Zoo's ``-i`` / ``--trained-agent`` continues, where it exists."""
-    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser = argparse.ArgumentParser(add_help=False)  # allow_abbrev, as RL Zoo's own parser
     parser.add_argument("-i", "--trained-agent", default="")
     path = parser.parse_known_args(zoo_argv)[0].trained_agent
     return path if path.endswith(".zip") and os.path.isfile(path) else None
 
 
+def _check_dataset_stored(dataset_id: str, dataset: DatasetInfo | None, download: bool | dict[str, Any]) -> None:
+    """Training reads the dataset at its start: say so now, before RL Zoo makes the run's folder."""
+    if dataset is None and not (download if isinstance(download, bool) else download.get("download_dataset")):
+        raise FileNotFoundError(
+            f"Offline dataset {dataset_id!r} is not in the local Minari store ({minari_store()}); check the id. "
+            f"Download it first (`minari download {dataset_id}`), point MINARI_DATASETS_PATH at a folder that holds "
+            "it, or let training download it (`-params download_dataset:True`)."
+        )
+
+
 def _zoo_params(zoo_argv: Sequence[str], hyperparams: dict[str, Any]) -> dict[str, Any]:
     """The entry's hyperparameters with RL Zoo's ``-params`` overrides of the command line on top."""
-    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    # allow_abbrev as RL Zoo's own parser: `--hyper` is `--hyperparams` there too
+    parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict, default={})
     return {**hyperparams, **parser.parse_known_args(zoo_argv)[0].hyperparams}
 
@@ -137,8 +149,16 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
         # -i without --dataset: the run goes on with its dataset (its run folder, scores and VecNormalize statistics)
         dataset_id = saved
     elif dataset_id is not None and saved is not None and saved != dataset_id:
-        warnings.warn(f"--dataset {dataset_id!r} is not the dataset the model of -i was trained on ({saved!r})")
+        warnings.warn(
+            f"--dataset {dataset_id!r} is not the dataset the model of -i was trained on ({saved!r}): the run is named "
+            "after the new one, and the first run's VecNormalize statistics, if any, are not carried over"
+        )
+    # The model of -i downloads its dataset where it was made to (RL Zoo's load keeps the saved download_dataset)
+    download_saved = bool(trained_agent and read_model_data(trained_agent).get("download_dataset"))
     dataset = read_dataset_info(dataset_id) if dataset_id is not None else None
+    if dataset_id is not None:
+        # Before resolve_env, whose advice (--env, or a warning) would only postpone this error
+        _check_dataset_stored(dataset_id, dataset, download_saved or _zoo_params(rest, config.get(dataset_id, {})))
     env_id: str | None = args.env
     if env_id is None:
         if dataset_id is None:
@@ -151,15 +171,10 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
         # An environment's entry may name its dataset
         dataset_id = hyperparams.get("offline_dataset")
         dataset = read_dataset_info(dataset_id) if dataset_id is not None else None
+        if dataset_id is not None:
+            _check_dataset_stored(dataset_id, dataset, download_saved or _zoo_params(rest, hyperparams))
     else:
         hyperparams["offline_dataset"] = dataset_id
-    if dataset_id is not None and dataset is None and not _zoo_params(rest, hyperparams).get("download_dataset"):
-        # Training reads the dataset at its start: say so now, before RL Zoo makes the run's folder
-        raise FileNotFoundError(
-            f"Offline dataset {dataset_id!r} is not in the local Minari store ({minari_store()}); check the id. "
-            f"Download it first (`minari download {dataset_id}`), point MINARI_DATASETS_PATH at a folder that holds "
-            "it, or let training download it (`-params download_dataset:True`)."
-        )
     if entry_key == dataset_id and entry_env is not None and entry_env != env_id:
         warnings.warn(f"Entry {entry_key!r} is for env {entry_env!r}, running it on {env_id!r}")
 
