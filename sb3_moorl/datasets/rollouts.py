@@ -10,6 +10,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sb3_moorl.datasets.teachers import Teacher
+from sb3_moorl.offline.buffer import actions_outside_bounds
 
 
 def _stack(observations: list[Any]) -> Any:
@@ -96,14 +97,8 @@ def _new_seed(rng: np.random.Generator) -> int:
 
 def _check_action(teacher: Teacher, action: Any, low: np.ndarray, high: np.ndarray) -> None:
     """Fail at the first action the dataset writer (and training) would refuse, not after the whole collection."""
-    from sb3_moorl.offline.buffer import ACTION_BOUND_TOLERANCE
-
     values = np.asarray(action, dtype=np.float64)
-    if (
-        not np.all(np.isfinite(values))
-        or np.any(values < low - ACTION_BOUND_TOLERANCE)
-        or np.any(values > high + ACTION_BOUND_TOLERANCE)
-    ):
+    if not np.all(np.isfinite(values)) or actions_outside_bounds(values, low, high).any():
         raise ValueError(
             f"Teacher {teacher.name!r} gave the action {values} outside the action space's bounds [{low}, {high}], "
             "which datasets and training refuse: clip its actions (np.clip(action, low, high)) in the policy."

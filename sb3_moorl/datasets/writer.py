@@ -19,6 +19,7 @@ from minari.storage.datasets_root_dir import get_dataset_path
 from sb3_moorl.datasets.envs import ensure_env_registered
 from sb3_moorl.datasets.scoring import read_reference_scores
 from sb3_moorl.datasets.store import make_minari_store_absolute, minari_store
+from sb3_moorl.offline.buffer import actions_outside_bounds
 
 # Warnings Minari emits for optional metadata left unset
 _MINARI_NONE_WARNINGS = r"`(code_permalink|author|author_email|algorithm_name|description|eval_env)` is set to None"
@@ -127,12 +128,10 @@ def _check_specs(**envs: str | EnvSpec | gym.Env | None) -> None:
 
 def _check_actions(actions: np.ndarray, action_space: gym.spaces.Box) -> None:
     """Actions MOORL's offline buffer would refuse: not finite, or outside the Box's bounds."""
-    from sb3_moorl.offline.buffer import ACTION_BOUND_TOLERANCE
-
     values = np.asarray(actions, dtype=np.float64)
     if not np.all(np.isfinite(values)):
         raise ValueError(f"actions: {int(np.count_nonzero(~np.isfinite(values)))} values are NaN or infinite")
-    outside = (values < action_space.low - ACTION_BOUND_TOLERANCE) | (values > action_space.high + ACTION_BOUND_TOLERANCE)
+    outside = actions_outside_bounds(values, action_space.low, action_space.high)
     if outside.any():
         step = int(np.flatnonzero(outside.reshape(len(values), -1).any(axis=1))[0])
         raise ValueError(

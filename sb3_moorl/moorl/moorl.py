@@ -701,7 +701,7 @@ class MOORL(OffPolicyAlgorithm):
     def _warn_if_meta_step_is_zero(self, meta_lr: float) -> None:
         # The last train() of the horizon runs at the anneal's end value, 0 by default: that is the schedule. Warn
         # where a zero step would go unnoticed: train() outside learn(), or a learn() call that runs past the horizon.
-        if not self.meta_update or meta_lr != 0.0 or getattr(self, "_warned_zero_meta_step", False):
+        if not self.meta_update or meta_lr != 0.0 or self._warned_zero_meta_step:
             return
         horizon = self.meta_step_horizon
         # Inside a learn() call that ends at the horizon, a last rollout may overshoot it (train_freq in episodes)

@@ -18,6 +18,14 @@ from sb3_moorl.offline.loading import check_action_space, check_observation_spac
 ACTION_BOUND_TOLERANCE = 1e-5
 
 
+def actions_outside_bounds(values: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """
+    :return: Where ``values`` lie outside ``[low, high]`` beyond float32 round-off: the actions the offline buffer
+        refuses, and the dataset writer and collection with it (NaN is not caught here: check finiteness first)
+    """
+    return (values < low - ACTION_BOUND_TOLERANCE) | (values > high + ACTION_BOUND_TOLERANCE)
+
+
 def _inconsistent_files(dataset_id: str) -> str:
     """The fix for a dataset whose episodes and metadata disagree on its step count."""
     return (
@@ -87,7 +95,7 @@ class _DatasetChecker:
         return actions.reshape(length, action_dim)
 
     def actions_in_bounds(self, actions: np.ndarray, low: np.ndarray, high: np.ndarray, episode_id: int) -> None:
-        out_of_bounds = (actions < low - ACTION_BOUND_TOLERANCE) | (actions > high + ACTION_BOUND_TOLERANCE)
+        out_of_bounds = actions_outside_bounds(actions, low, high)
         if out_of_bounds.any():
             self.add(
                 f"episode {episode_id}: {int(out_of_bounds.sum())} action values outside the action space bounds "

@@ -112,9 +112,9 @@ def _trained_agent(zoo_argv: Sequence[str]) -> str | None:
     return path if path.endswith(".zip") and os.path.isfile(path) else None
 
 
-def _check_dataset_stored(dataset_id: str, dataset: DatasetInfo | None, download: bool | dict[str, Any]) -> None:
+def _check_dataset_stored(dataset_id: str, dataset: DatasetInfo | None, download: bool) -> None:
     """Training reads the dataset at its start: say so now, before RL Zoo makes the run's folder."""
-    if dataset is None and not (download if isinstance(download, bool) else download.get("download_dataset")):
+    if dataset is None and not download:
         raise FileNotFoundError(
             f"Offline dataset {dataset_id!r} is not in the local Minari store ({minari_store()}); check the id. "
             f"Download it first (`minari download {dataset_id}`), point MINARI_DATASETS_PATH at a folder that holds "
@@ -158,7 +158,8 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
     dataset = read_dataset_info(dataset_id) if dataset_id is not None else None
     if dataset_id is not None:
         # Before resolve_env, whose advice (--env, or a warning) would only postpone this error
-        _check_dataset_stored(dataset_id, dataset, download_saved or _zoo_params(rest, config.get(dataset_id, {})))
+        download = download_saved or bool(_zoo_params(rest, config.get(dataset_id, {})).get("download_dataset"))
+        _check_dataset_stored(dataset_id, dataset, download)
     env_id: str | None = args.env
     if env_id is None:
         if dataset_id is None:
@@ -172,7 +173,8 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
         dataset_id = hyperparams.get("offline_dataset")
         dataset = read_dataset_info(dataset_id) if dataset_id is not None else None
         if dataset_id is not None:
-            _check_dataset_stored(dataset_id, dataset, download_saved or _zoo_params(rest, hyperparams))
+            download = download_saved or bool(_zoo_params(rest, hyperparams).get("download_dataset"))
+            _check_dataset_stored(dataset_id, dataset, download)
     else:
         hyperparams["offline_dataset"] = dataset_id
     if entry_key == dataset_id and entry_env is not None and entry_env != env_id:
