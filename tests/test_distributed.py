@@ -141,8 +141,9 @@ def test_two_workers_started_together(pendulum_dataset, postgres_url, tmp_path):
 def test_killed_worker_trial_is_failed_and_run_again(pendulum_dataset, postgres_url, tmp_path):
     """One worker is killed mid-trial; the other finishes the study's budget (RL Zoo's --max-total-trials)."""
     budget = ["--max-total-trials", "3", "--heartbeat-interval", "1"]
-    # the trial to kill is a longer one (1000 steps), so that it is surely still running when it is killed
-    victim = _worker(postgres_url, "killed", str(tmp_path), 1, *budget, "-n", "1000")  # the last -n counts
+    # The trial to kill must still be running when the signal arrives, on any machine: its budget (10M steps, days
+    # of training) is out of reach, so the test does not hang on a race between the kill and the trial's end (#36)
+    victim = _worker(postgres_url, "killed", str(tmp_path), 1, *budget, "-n", "10000000")  # the last -n counts
     storage = create_storage(postgres_url, heartbeat_interval=1)
     running = _wait_for_running_trial(storage, "killed", victim)
     killed_trial = running.number

@@ -190,7 +190,10 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path):
         train_to_score(_env(), _env(), **{**settings, "seed": 2})
 
     run = train_to_score(_env(), _env(), **settings)
-    assert run.reached and run.resumed_at == [100] and run.wall_time_s > run.earlier_parts_s > 0
+    assert run.reached and run.resumed_at == [100]
+    # the time of the part before the interruption is carried over as the checkpoint recorded it, and the run's time
+    # counts it too (times are bookkeeping here, never measured against a speed: issue #36)
+    assert run.earlier_parts_s == checkpoint["wall_time_s"] and run.wall_time_s >= run.earlier_parts_s
     timesteps = [evaluation["timesteps"] for evaluation in run.evaluations]
     assert timesteps == [50.0 * (i + 1) for i in range(len(timesteps))]  # each evaluation once, none lost
     assert timesteps[-1] == run.model.num_timesteps > 135
@@ -218,4 +221,6 @@ def test_collect_with_checkpoints_records_the_time_and_removes_them(tmp_path):
     info = minari.load_dataset("test/distance/mr-ckpt-v0").storage.metadata[COLLECTION_METADATA_KEY]
     assert info["training"]["resumed_at"] == [] and info["training"]["earlier_parts_s"] == 0.0
     assert info["training"]["eval_seed"] == 0  # the seed StopAtScore evaluates with: the run's (--seed, default 0)
-    assert 0 < info["training"]["wall_time_s"] <= info["collection_time_s"]
+    # times are recorded, not asserted against a speed (issue #36): the training's is a part of the collection's
+    assert isinstance(info["training"]["wall_time_s"], float) and 0 <= info["training"]["wall_time_s"]
+    assert info["training"]["wall_time_s"] <= info["collection_time_s"]

@@ -124,11 +124,48 @@ def test_train_after_learn_warns_when_the_step_is_zero(pendulum_dataset):
     assert any(not th.equal(a, b) for a, b in zip(before, _meta_weights(model), strict=True))
 
 
-def test_learning_past_the_horizon_warns(pendulum_dataset):
-    model = _model(pendulum_dataset)
+def test_learning_past_a_stated_horizon_warns(pendulum_dataset):
+    model = _model(pendulum_dataset, meta_horizon=N)
     model.learn(N)
     with pytest.warns(UserWarning, match="meta step size is 0"):
         model.learn(N, reset_num_timesteps=False)
+    assert model.meta_horizon == N and model.meta_step_horizon == N  # a stated horizon is never changed
+
+
+def test_a_continuation_past_the_default_horizon_makes_the_run_longer(pendulum_dataset, meta_steps, tmp_path):
+    """Issue #36: learn(N), then learn(N, reset_num_timesteps=False) anneals over 2 N instead of training at step 0."""
+    model = _model(pendulum_dataset)
+    model.learn(N)
+    assert model.meta_step_horizon == N and meta_steps[id(model)][-1] == (N, 0.0)
+    before = _meta_weights(model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no zero-step warning: the run is longer now
+        model.learn(N, reset_num_timesteps=False)
+    assert model.meta_horizon is None and model.meta_step_horizon == 2 * N
+    continued = meta_steps[id(model)][N - 10 :]
+    assert [t for t, _ in continued] == list(range(N + 1, 2 * N + 1))
+    assert all(step == pytest.approx(1 - t / (2 * N)) for t, step in continued)
+    assert any(not th.equal(a, b) for a, b in zip(before, _meta_weights(model), strict=True))
+    # the new horizon is saved with the model
+    model.save(tmp_path / "longer")
+    assert MOORL.load(tmp_path / "longer").meta_step_horizon == 2 * N
+
+
+def test_a_continuation_within_the_default_horizon_keeps_it(pendulum_dataset):
+    model = _model(pendulum_dataset)
+    model.learn(3 * N, callback=lambda _locals, _globals: model.num_timesteps < N)
+    model.learn(N, reset_num_timesteps=False)  # ends at 2 N, inside the run's 3 N
+    assert model.num_timesteps == 2 * N and model.meta_step_horizon == 3 * N
+
+
+def test_a_model_saved_before_issue_36_keeps_its_horizon(pendulum_dataset, tmp_path):
+    """The default horizon was saved as `_first_learn_total`: a model saved then loads with the same horizon."""
+    model = _model(pendulum_dataset)
+    model.learn(N)
+    model._first_learn_total = model.__dict__.pop("_run_horizon")  # type: ignore[attr-defined]
+    model.save(tmp_path / "old")
+    loaded = MOORL.load(tmp_path / "old")
+    assert loaded.meta_step_horizon == N and "_first_learn_total" not in loaded.__dict__
 
 
 def test_train_before_learn_takes_a_full_step(pendulum_dataset):
@@ -151,8 +188,8 @@ def test_bad_horizon():
 
 
 def test_the_zero_step_warning_comes_once_per_learn_call(pendulum_dataset):
-    """A continuation past the horizon (RL Zoo's -i) warns once, not at each of its train() calls."""
-    model = _model(pendulum_dataset)
+    """A continuation past a stated horizon (RL Zoo's -i) warns once, not at each of its train() calls."""
+    model = _model(pendulum_dataset, meta_horizon=N)
     model.learn(N)
     for _ in range(2):
         with warnings.catch_warnings(record=True) as caught:

@@ -155,3 +155,41 @@ def test_replay_buffer_of_another_environment_refused(other, message, tmp_path):
     with pytest.raises(ValueError, match=rf"buffer\.pkl was filled by another environment or model: its {message}.*\. Load"):
         model.load_replay_buffer(tmp_path / "buffer.pkl")
     assert model.replay_buffer is own_buffer
+
+
+@pytest.mark.parametrize("kind", list(BUFFERS))
+def test_replay_buffer_loaded_into_a_model_without_one(kind, tmp_path):
+    """Issue #36: SB3 loads a buffer after `del model.replay_buffer` (its HER save/load tests); MOORL does too."""
+    policy, env, options = BUFFERS[kind]()
+    n_envs = options.pop("n_envs", 1)
+    if n_envs > 1:
+        env = make_vec_env(env, n_envs=n_envs, seed=0)
+    model = MOORL(policy, env, **{**COLLECT, **options})
+    model.learn(100)
+    saved = model.replay_buffer
+    assert saved is not None
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    del model.replay_buffer
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert isinstance(model.replay_buffer, BUFFER_CLASSES.get(kind, ReplayBuffer))
+    if kind != "her":  # HerReplayBuffer.load truncates the unfinished episode
+        _assert_same_buffer(model.replay_buffer, saved)
+    pos = model.replay_buffer.pos
+    model.learn(20, reset_num_timesteps=False)  # and it goes on storing and training on transitions
+    assert model.replay_buffer.pos == pos + 20 // n_envs
+
+
+def test_replay_buffer_of_another_environment_refused_by_a_model_without_one(tmp_path):
+    """The checks against the model (spaces, number of environments) hold with no buffer to compare with."""
+    filled = MOORL("MlpPolicy", "MountainCarContinuous-v0", **COLLECT)
+    filled.learn(60)
+    filled.save_replay_buffer(tmp_path / "buffer.pkl")
+    model = MOORL("MlpPolicy", "Pendulum-v1", **COLLECT)
+    del model.replay_buffer
+    with pytest.raises(ValueError, match=r"filled by another environment or model: its observation space"):
+        model.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert "replay_buffer" not in model.__dict__  # as it was: no buffer, not the refused one
+    (tmp_path / "garbage.pkl").write_bytes(b"this is not a pickle")
+    with pytest.raises(ValueError, match="cannot be read"):
+        model.load_replay_buffer(tmp_path / "garbage.pkl")
+    assert "replay_buffer" not in model.__dict__

@@ -267,3 +267,6 @@ def test_the_callers_kwargs_dicts_are_not_changed():
 def test_n_step_returns_with_dict_observations_name_the_limit():
     with pytest.raises(ValueError, match=r"n-step returns \(n_steps=3\) need Box observations.*Use n_steps=1"):
         MOORL("MultiInputPolicy", GoalEnv(), n_steps=3)
+    # code written against SB3's AssertionError for the same case still catches it (issue #36)
+    with pytest.raises(AssertionError, match="need Box observations"):
+        MOORL("MultiInputPolicy", GoalEnv(), n_steps=3)

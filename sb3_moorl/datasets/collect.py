@@ -180,7 +180,7 @@ def collect_dataset(
     )  # fmt: skip
     dataset_id = dataset_id or default_dataset_id(env_id, quality)
     check_dataset_id(dataset_id, overwrite)  # fail early; an existing dataset is replaced only when writing
-    start = time.time()
+    start = time.perf_counter()
     th.manual_seed(seed)
     env = make_env(env_id, env_kwargs)
     env.action_space.seed(seed)
@@ -243,7 +243,7 @@ def collect_dataset(
     info["cut_episodes"] = [i for i, episode in enumerate(episodes) if episode["cut"]]
     # a resumed medium-replay run: its earlier parts, in other processes, count too
     earlier_parts_s = info.get("training", {}).get("earlier_parts_s", 0.0)
-    info["collection_time_s"] = round(time.time() - start + earlier_parts_s, 1)
+    info["collection_time_s"] = round(time.perf_counter() - start + earlier_parts_s, 1)
 
     text = _description(env_id, quality, info, ref_min_score, ref_max_score)
     if description:
@@ -476,9 +476,9 @@ def _replay_episodes(
         "eval_episodes": eval_episodes,
         "eval_seed": seed,  # train_to_score evaluates with the training seed
         "evaluations": run.evaluations,
-        "wall_time_s": run.wall_time_s,
+        "wall_time_s": round(run.wall_time_s, 1),
         "resumed_at": run.resumed_at,
-        "earlier_parts_s": run.earlier_parts_s,
+        "earlier_parts_s": round(run.earlier_parts_s, 1),
     }
     info["target"] = _target(
         target_fraction, target, last["mean_return"], last["normalized_score"], f"training (evaluation at step {n_steps})"

@@ -184,7 +184,7 @@ class ReplayRun:
     :param target_score: The normalised score (x100) it trained to
     :param reached: Whether an evaluation reached it (training stopped there)
     :param train_kwargs: The arguments of ``MOORL`` (on top of its defaults), as stored in the metadata
-    :param wall_time_s: Seconds of training, every part of a resumed run included
+    :param wall_time_s: Seconds of training, every part of a resumed run included (unrounded: the metadata rounds)
     :param resumed_at: The steps at which the run resumed from a checkpoint
     :param earlier_parts_s: Seconds of training before the last resumption (in other processes)
     """
@@ -366,7 +366,7 @@ def train_to_score(
         stop.target_score,
         stop.reached,
         stored,
-        round(wall_time_s, 1),
+        wall_time_s,
         resumed_at,
-        round(earlier_parts_s, 1),
+        earlier_parts_s,
     )

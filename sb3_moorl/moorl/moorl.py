@@ -52,6 +52,13 @@ _N_STEP_SHIFT_ERROR = (
 )
 
 
+class NStepDictObservationError(ValueError, AssertionError):
+    """
+    n-step returns asked for with Dict observations. A ``ValueError`` that names the fix, and an ``AssertionError``
+    too, so that code written against SB3's assertion for the same case still catches it (issue #36).
+    """
+
+
 class MOORL(OffPolicyAlgorithm):
     """
     Meta Offline-Online Reinforcement Learning (MOORL)
@@ -73,8 +80,9 @@ class MOORL(OffPolicyAlgorithm):
 
     - Meta step: the default is Reptile's own interpolation ``meta += eps * (adapted - meta)`` (SGD on the
       pseudo-gradient) with ``eps`` annealed linearly from 1 to 0 over training, as Reptile's reference scripts
-      do. "Over training" is ``meta_horizon`` environment steps, by default the first ``learn()`` call's total,
-      and the anneal follows ``num_timesteps`` across chunked ``learn()`` calls and ``load()`` (issue #14); the
+      do. "Over training" is ``meta_horizon`` environment steps, by default the run's length (the first ``learn()``
+      call's total, lengthened by a continuation that ends beyond it: issue #36), and the anneal follows
+      ``num_timesteps`` across chunked ``learn()`` calls and ``load()`` (issue #14); the
       paper anneals over its 300K-step run, so ``meta_horizon=300_000`` is its regime at any budget. The paper's
       literal form, the pseudo-gradient fed to Adam, is
       ``meta_optimizer_class=th.optim.Adam, meta_learning_rate=LinearSchedule(3e-4, 0, 1)``: Adam normalises the
@@ -156,12 +164,14 @@ class MOORL(OffPolicyAlgorithm):
     :param meta_learning_rate: step size of the meta optimizer, a float or a schedule of the meta progress
         remaining, ``1 - num_timesteps / meta_horizon`` (1 -> 0, clipped at 0). Default: annealed linearly from 1
         to 0 over ``meta_horizon`` steps (Reptile)
-    :param meta_horizon: number of environment steps the ``meta_learning_rate`` schedule spans. None: the
-        ``total_timesteps`` of the first ``learn()`` call (re-set by a ``learn()`` with ``reset_num_timesteps=True``),
-        saved with the model. Chunked ``learn(N, reset_num_timesteps=False)`` calls follow one schedule; state it
-        when the run is longer than its first ``learn()`` (e.g. 300_000, the paper's run, in a 30K-step budget).
-        Past the horizon the step stays at the schedule's final value (0 by default: a warning says so). The inner
-        optimizers' ``learning_rate`` schedule keeps SB3's meaning (the progress of the current ``learn()``)
+    :param meta_horizon: number of environment steps the ``meta_learning_rate`` schedule spans. None: the run's
+        length, saved with the model: the ``total_timesteps`` of the first ``learn()`` call (re-set by a ``learn()``
+        with ``reset_num_timesteps=True``), and the end of a ``learn(N, reset_num_timesteps=False)`` that goes beyond
+        it (the anneal goes on from ``1 - num_timesteps / new_horizon``). Chunks that end within the horizon follow
+        one schedule; state it when the run is longer than its first ``learn()`` (e.g. 300_000, the paper's run, in
+        a 30K-step budget). A stated horizon is never changed: past it the step stays at the schedule's final value
+        (0 by default: a warning says so). The inner optimizers' ``learning_rate`` schedule keeps SB3's meaning (the
+        progress of the current ``learn()``)
     :param meta_update_networks: the networks the Reptile meta-update moves: "actor_critic" (Algorithm 1),
         "critic" or "actor"; the other one takes the adapted weights, as with ``meta_update=False`` (issue #18:
         the paper's stability claim is about the meta Q-function). A shared features extractor goes with the actor
@@ -315,8 +325,9 @@ class MOORL(OffPolicyAlgorithm):
         self.meta_learning_rate = LinearSchedule(1.0, 0.0, 1.0) if meta_learning_rate is None else meta_learning_rate
         self.meta_horizon = meta_horizon
         self.meta_update_networks = meta_update_networks
-        # The total of the run's first learn() call, the horizon when meta_horizon is None (issue #14)
-        self._first_learn_total: int | None = None
+        # The run's length, the horizon when meta_horizon is None: the first learn() call's total, lengthened by a
+        # continuation that ends beyond it (issues #14, #36)
+        self._run_horizon: int | None = None
         self._in_learn = False
         self._warned_zero_meta_step = False  # once per learn() call, not once per train()
         self.meta_optimizer_class = meta_optimizer_class
@@ -378,7 +389,7 @@ class MOORL(OffPolicyAlgorithm):
     def _setup_model(self) -> None:
         if self.n_steps > 1 and self.replay_buffer_class is None and isinstance(self.observation_space, spaces.Dict):
             # SB3 asserts it in _setup_model, with no way out named
-            raise ValueError(
+            raise NStepDictObservationError(
                 f"n-step returns (n_steps={self.n_steps}) need Box observations: SB3's NStepReplayBuffer does not "
                 "support Dict observation spaces. Use n_steps=1 with MultiInputPolicy."
             )
@@ -544,9 +555,15 @@ class MOORL(OffPolicyAlgorithm):
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
-        if reset_num_timesteps or self._first_learn_total is None:
-            # A new run: its first learn() call sets the default horizon; later chunks (reset_num_timesteps=False) keep it
-            self._first_learn_total = total_timesteps
+        # SB3 has made `total_timesteps` the step at which this call ends
+        if reset_num_timesteps or self._run_horizon is None:
+            # A new run: its first learn() call sets the default horizon
+            self._run_horizon = total_timesteps
+        elif total_timesteps > self._run_horizon:
+            # A continuation past the horizon makes the run longer (issue #36): the anneal goes on over the new end,
+            # instead of spending every step beyond the old one at step size 0. One that ends at or before the
+            # horizon (a resumed checkpoint, a chunked run) keeps it, and so takes the same steps as one call would
+            self._run_horizon = total_timesteps
         return total_timesteps, callback
 
     def _n_step_settings(self) -> tuple[int, float]:
@@ -683,14 +700,17 @@ class MOORL(OffPolicyAlgorithm):
 
     @property
     def meta_step_horizon(self) -> int | None:
-        """The horizon of the meta step's schedule: ``meta_horizon``, else the first ``learn()``'s total (None before)."""
-        return self.meta_horizon if self.meta_horizon is not None else self._first_learn_total
+        """
+        The horizon of the meta step's schedule: ``meta_horizon``, else the run's length (the first ``learn()``'s
+        total, or the end of a later ``learn(..., reset_num_timesteps=False)`` that goes beyond it; None before any).
+        """
+        return self.meta_horizon if self.meta_horizon is not None else self._run_horizon
 
     def _meta_progress_remaining(self) -> float:
         """
         Progress remaining of the meta step's schedule: ``1 - num_timesteps / horizon``, in [0, 1] (issue #14).
 
-        It follows ``num_timesteps`` over the horizon (``meta_horizon``, or the first ``learn()``'s total), not the
+        It follows ``num_timesteps`` over the horizon (``meta_horizon``, or the run's length), not the
         current ``learn()`` call as SB3's ``_current_progress_remaining`` does. Before any ``learn()`` it is 1.
         """
         horizon = self.meta_step_horizon
@@ -700,7 +720,8 @@ class MOORL(OffPolicyAlgorithm):
 
     def _warn_if_meta_step_is_zero(self, meta_lr: float) -> None:
         # The last train() of the horizon runs at the anneal's end value, 0 by default: that is the schedule. Warn
-        # where a zero step would go unnoticed: train() outside learn(), or a learn() call that runs past the horizon.
+        # where a zero step would go unnoticed: train() outside learn(), or a learn() call that runs past a stated
+        # meta_horizon (the default horizon follows the run: issue #36).
         if not self.meta_update or meta_lr != 0.0 or self._warned_zero_meta_step:
             return
         horizon = self.meta_step_horizon
@@ -850,20 +871,24 @@ class MOORL(OffPolicyAlgorithm):
         :param truncate_last_traj: With ``HerReplayBuffer``, whether the last episode in the buffer is taken as
             finished (it is then truncated), rather than continued by the next steps
         """
-        own_buffer, own_n_step = self.replay_buffer, self._n_step_settings()
+        # SB3 loads a buffer into a model that has none (`del model.replay_buffer`, as its HER tests do): the n-step
+        # returns are then compared with none (issue #36), the spaces and the number of environments still are
+        had_buffer = "replay_buffer" in self.__dict__
+        own_buffer: ReplayBuffer | None = self.__dict__.get("replay_buffer")
+        own_n_step = None if own_buffer is None else self._n_step_settings()
         try:
             super().load_replay_buffer(path, truncate_last_traj)
             assert self.replay_buffer is not None
+            checks: list[tuple[str, Any, Any]] = [
+                ("observation space", self.replay_buffer.observation_space, self.observation_space),
+                ("action space", self.replay_buffer.action_space, self.action_space),
+                ("number of environments", self.replay_buffer.n_envs, self.n_envs),
+            ]
+            if own_n_step is not None:
+                # the offline returns follow the online buffer's (issue #15)
+                checks.append(("n-step returns (n_steps, gamma)", self._n_step_settings(), own_n_step))
             mismatches = [
-                f"{what} {found} where the model has {expected}"
-                for what, found, expected in (
-                    ("observation space", self.replay_buffer.observation_space, self.observation_space),
-                    ("action space", self.replay_buffer.action_space, self.action_space),
-                    ("number of environments", self.replay_buffer.n_envs, self.n_envs),
-                    # the offline returns follow the online buffer's (issue #15)
-                    ("n-step returns (n_steps, gamma)", self._n_step_settings(), own_n_step),
-                )
-                if found != expected
+                f"{what} {found} where the model has {expected}" for what, found, expected in checks if found != expected
             ]
             if mismatches:
                 raise ValueError(
@@ -872,7 +897,11 @@ class MOORL(OffPolicyAlgorithm):
                     "n_steps) that filled it."
                 )
         except BaseException as error:
-            self.replay_buffer = own_buffer  # SB3 sets the buffer before its own checks
+            # SB3 sets the buffer before its own checks: the model keeps its own, or stays without one
+            if had_buffer:
+                self.replay_buffer = own_buffer
+            else:
+                self.__dict__.pop("replay_buffer", None)
             if isinstance(error, (pickle.UnpicklingError, EOFError)):
                 raise ValueError(
                     f"The replay buffer file {path} cannot be read ({type(error).__name__}: {error}): it is truncated "
@@ -899,6 +928,9 @@ class MOORL(OffPolicyAlgorithm):
         :param offline_dataset: attach this dataset instead of the one the model was trained with
         """
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if "_first_learn_total" in model.__dict__:
+            # Saved before issue #36, under the name of what the default horizon was then
+            model._run_horizon = model.__dict__.pop("_first_learn_total")
         if "_n_meta_updates" in model.__dict__:
             # Saved before issue #15: `_n_updates` counted inner steps, `_n_meta_updates` meta-iterations
             model._n_inner_updates = model._n_updates
