@@ -17,7 +17,8 @@ sessions and machines.
     python benchmarks/learning.py list --commands | parallel -j 2   # one command per missing cell, any scheduler
     python benchmarks/learning.py run --grid screening   # issue #18: meta-step variants, 2 tuning tasks x 2 seeds
     python benchmarks/learning.py run --grid validation  # issue #18: the chosen variants on the other 5 tasks, 3 seeds
-    python benchmarks/learning.py run --grid long        # issue #18: 100K (and one 300K) cells, resumable
+    python benchmarks/learning.py run --grid long        # issue #18: 100K cells, resumable
+    python benchmarks/learning.py run --grid paper-budget   # issue #35: 300K cells, 2 tasks x 3 seeds, resumable
 
 Methods (one class, four settings, same gradient budget: 4 SAC gradient steps per environment step):
 ``sac`` (online only, ``meta_update=False``), ``symmetric`` (every batch half offline, half online, no
@@ -89,12 +90,21 @@ MAIN_TASKS = tuple(TASKS)
 # Longer budgets (issue #18): 2 h to 2 h 20 min per 100K cell with two side by side (measured; 300K: about 7 h), so
 # these cells checkpoint every 10K steps and resume (``run_cell``); each names the 30K task it lengthens
 LONG_TASKS = {"halfcheetah-medium-100k": "halfcheetah-medium", "walker2d-medium-100k": "walker2d-medium"}
-LONGEST_TASK = {"halfcheetah-medium-300k": "halfcheetah-medium"}  # one pair, seed 0, if time is left
+# The paper's own budget (issue #35): 300K steps, the meta step annealed over the whole run, on the two tasks where
+# the paper claims its largest margins over RLPD (halfcheetah-medium 99.2 vs 85.4, halfcheetah-random 99.0 vs 85.1).
+# 5 to 7 h per cell with two side by side: checkpointed every 10K steps and resumed, across sessions. Each names the
+# 30K task it lengthens (halfcheetah-random has no 30K cells: None)
+PAPER_BUDGET_TASKS: dict[str, str | None] = {
+    "halfcheetah-medium-300k": "halfcheetah-medium",
+    "halfcheetah-random-300k": None,
+}
 TASKS.update(
     {
         "halfcheetah-medium-100k": Task("HalfCheetah-v5", "local/halfcheetah/medium-v0", 100_000),
         "walker2d-medium-100k": Task("Walker2d-v5", "local/walker2d/medium-v0", 100_000),
         "halfcheetah-medium-300k": Task("HalfCheetah-v5", "local/halfcheetah/medium-v0", 300_000, eval_freq=10_000),
+        # 1M transitions of the uniform random policy, D4RL's size (dataset_pins.json)
+        "halfcheetah-random-300k": Task("HalfCheetah-v5", "local/halfcheetah/random-v0", 300_000, eval_freq=10_000),
     }
 )
 
@@ -213,15 +223,28 @@ def validation_grid() -> list[tuple[str, str, int]]:
 
 def long_grid() -> list[tuple[str, str, int]]:
     """
-    Issue #18's longer budgets: 100K steps with 3 seeds, then one 300K pair. Ordered by (task, seed), then method,
-    so that ``run --jobs 2`` runs a pair side by side: one machine and one install for both sides of a paired
-    difference, since the same seed gives other episodes on another CPU (docs/datasets.md).
+    Issue #18's longer budgets: 100K steps with 3 seeds. Ordered by (task, seed), then method, so that
+    ``run --jobs 2`` runs a pair side by side: one machine and one install for both sides of a paired difference,
+    since the same seed gives other episodes on another CPU (docs/datasets.md).
     """
-    grid = [(task, method, seed) for task in LONG_TASKS for seed in SEEDS for method in LONG_METHODS]
-    return grid + [(task, method, 0) for task in LONGEST_TASK for method in LONG_METHODS]
+    return [(task, method, seed) for task in LONG_TASKS for seed in SEEDS for method in LONG_METHODS]
 
 
-GRIDS = {"main": default_grid, "screening": screening_grid, "validation": validation_grid, "long": long_grid}
+def paper_budget_grid() -> list[tuple[str, str, int]]:
+    """
+    Issue #35: the paper's 300K steps, MOORL against symmetric sampling, 3 seeds: the halfcheetah-medium pairs
+    first, seed by seed, then halfcheetah-random; each pair side by side under ``run --jobs 2``, as ``long_grid``.
+    """
+    return [(task, method, seed) for task in PAPER_BUDGET_TASKS for seed in SEEDS for method in LONG_METHODS]
+
+
+GRIDS = {
+    "main": default_grid,
+    "screening": screening_grid,
+    "validation": validation_grid,
+    "long": long_grid,
+    "paper-budget": paper_budget_grid,
+}
 
 
 def _git_commit() -> str:
@@ -614,13 +637,13 @@ def main() -> None:
                 LONG_TASKS,
             ),
             Study(
-                "300K steps, one seed (issue #18)",
-                tuple(LONGEST_TASK),
+                "The paper's budget, 300K steps (issue #35)",
+                ("halfcheetah-medium-300k",),
                 LONG_METHODS,
                 ("symmetric",),
-                (0,),
+                SEEDS,
                 "long_300k.png",
-                LONGEST_TASK,
+                {"halfcheetah-medium-300k": "halfcheetah-medium"},
             ),
         ]
         main_tasks = {name: TASKS[name] for name in MAIN_TASKS}

@@ -90,8 +90,17 @@ def test_issue_18_grids_and_a_started_cell(tmp_path):
     # a pair at a time (`run --jobs 2` runs both sides of a paired difference on one machine, side by side)
     pairs = [long_cells[i : i + 2] for i in range(0, len(long_cells), 2)]
     assert all({a[0], a[2]} == {b[0], b[2]} and {a[1], b[1]} == {"moorl", "symmetric"} for a, b in pairs)
-    assert all(learning.TASKS[task].timesteps in (100_000, 300_000) for task, _, _ in long_cells)
-    assert not {task for task, _, _ in learning.default_grid()} & {*learning.LONG_TASKS, *learning.LONGEST_TASK}
+    assert all(learning.TASKS[task].timesteps == 100_000 for task, _, _ in long_cells)
+    assert not {task for task, _, _ in learning.default_grid()} & {*learning.LONG_TASKS, *learning.PAPER_BUDGET_TASKS}
+    # issue #35: the paper's 300K steps, 2 tasks x 3 seeds, the halfcheetah-medium pairs first, seed by seed
+    paper = learning.paper_budget_grid()
+    assert len(paper) == 12 and all(learning.TASKS[task].timesteps == 300_000 for task, _, _ in paper)
+    assert [(task, seed) for task, _, seed in paper[::2]] == [
+        (task, seed) for task in ("halfcheetah-medium-300k", "halfcheetah-random-300k") for seed in learning.SEEDS
+    ]
+    paper_pairs = [paper[i : i + 2] for i in range(0, len(paper), 2)]
+    assert all({a[0], a[2]} == {b[0], b[2]} and {a[1], b[1]} == {"moorl", "symmetric"} for a, b in paper_pairs)
+    assert learning.TASKS["halfcheetah-random-300k"].dataset_id in learning.DATASET_PINS
 
     results = tmp_path / "results"
     task, method, seed = long_cells[0]
