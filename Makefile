@@ -6,9 +6,11 @@ BIN := $(VENV)/bin
 # machines, while a machine that already has torch (e.g. a CUDA build) keeps it.
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
+# the docs extra (Sphinx) is installed by `make docs` only, on top of the rest
+DOCS_STAMP := $(VENV)/.installed-docs
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: install demo test test-fast lint format check-codestyle type commit-checks clean
+.PHONY: install demo test test-fast docs lint format check-codestyle type commit-checks clean
 
 $(STAMP): setup.cfg pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,6 +20,10 @@ $(STAMP): setup.cfg pyproject.toml
 	touch $(STAMP)
 
 install: $(STAMP)
+
+$(DOCS_STAMP): $(STAMP) setup.cfg
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	touch $(DOCS_STAMP)
 
 ## The main job on an embedded default: a local Pendulum expert dataset, MOORL training, evaluation, saved model
 demo: install
@@ -30,6 +36,10 @@ test: install
 ## The test suite without the slow end-to-end tests
 test-fast: install
 	$(BIN)/python -m pytest -n 2 -m "not slow"
+
+## The HTML documentation, docs/_build/html (warnings are errors; -E: every page read again, so none is missed)
+docs: $(DOCS_STAMP)
+	$(BIN)/python -m sphinx -E -W --keep-going -b html docs docs/_build/html
 
 lint: install
 	$(BIN)/ruff check sb3_moorl tests benchmarks
@@ -47,4 +57,4 @@ type: install
 commit-checks: check-codestyle lint type
 
 clean:
-	rm -rf $(VENV) demo_output .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) demo_output docs/_build .pytest_cache .mypy_cache .ruff_cache

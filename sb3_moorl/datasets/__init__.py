@@ -5,8 +5,9 @@ as D4RL does.
 Modules, one job each: ``envs`` (environment factory), ``teachers`` (data-collecting policies), ``maze`` (the
 PointMaze controller), ``sb3_models`` (saved SB3 model files), ``rollouts`` (running a teacher, recording
 episodes), ``scoring`` (normalised score, reference scores), ``calibration`` (the medium data's noise),
-``replay`` (medium-replay training), ``collect`` (``collect_dataset``), ``summary`` (``summarize_dataset``),
-``writer`` (Minari's writer, ``combine_datasets``), ``store`` (the local Minari store).
+``replay`` (medium-replay training), ``collect`` (``collect_dataset``), ``from_replay_buffer`` (a saved SB3
+replay buffer as a dataset), ``summary`` (``summarize_dataset``), ``writer`` (Minari's writer,
+``combine_datasets``), ``store`` (the local Minari store).
 """
 
 from sb3_moorl.datasets.calibration import (
@@ -19,6 +20,13 @@ from sb3_moorl.datasets.calibration import (
 )
 from sb3_moorl.datasets.collect import QUALITIES, collect_dataset, default_dataset_id, make_teacher
 from sb3_moorl.datasets.envs import ensure_env_registered, make_env
+from sb3_moorl.datasets.from_replay_buffer import (
+    DONES_AS,
+    ReplayBufferEpisodes,
+    dataset_from_replay_buffer,
+    read_replay_buffer,
+    replay_buffer_episodes,
+)
 from sb3_moorl.datasets.maze import MazeController, shortest_path
 from sb3_moorl.datasets.replay import TargetNotReachedError, TransitionRecorder, train_to_score
 from sb3_moorl.datasets.rollouts import episode_returns, evaluate_teacher, rollout
@@ -47,6 +55,7 @@ from sb3_moorl.datasets.writer import (
 __all__ = [
     "COLLECTION_METADATA_KEY",
     "DEFAULT_CALIBRATION_GRID",
+    "DONES_AS",
     "NOISE_TYPES",
     "QUALITIES",
     "REF_SEED",
@@ -59,6 +68,7 @@ __all__ = [
     "MazeController",
     "NoisyTeacher",
     "RandomTeacher",
+    "ReplayBufferEpisodes",
     "SB3Teacher",
     "TargetNotReachedError",
     "Teacher",
@@ -68,6 +78,7 @@ __all__ = [
     "collect_dataset",
     "combine_datasets",
     "dataset_exists",
+    "dataset_from_replay_buffer",
     "default_dataset_id",
     "ensure_env_registered",
     "episode_returns",
@@ -83,7 +94,9 @@ __all__ = [
     "read_episodes",
     "read_model_data",
     "read_reference_scores",
+    "read_replay_buffer",
     "reference_scores",
+    "replay_buffer_episodes",
     "rollout",
     "shortest_path",
     "summarize_dataset",

@@ -9,6 +9,8 @@ Examples::
         --quality medium-replay --steps 1000000 --id local/hopper/medium-replay-v0 --seed 0
     python -m sb3_moorl.datasets combine local/hopper/medium-v0 local/hopper/expert-v0 --id local/hopper/medium-expert-v0
     python -m sb3_moorl.datasets info local/hopper/medium-v0
+    python -m sb3_moorl.datasets from-replay-buffer sac_pendulum_buffer.pkl --env Pendulum-v1 \\
+        --dataset-id local/pendulum/sac-replay-v0
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import gymnasium as gym
 
 from sb3_moorl.datasets.calibration import DEFAULT_CALIBRATION_TOLERANCE, DEFAULT_CALIBRATION_TRIES, NOISE_TYPES
 from sb3_moorl.datasets.collect import QUALITIES, collect_dataset
+from sb3_moorl.datasets.from_replay_buffer import DONES_AS, dataset_from_replay_buffer
 from sb3_moorl.datasets.replay import DEFAULT_TRAIN_KWARGS
 from sb3_moorl.datasets.scoring import REF_SEED
 from sb3_moorl.datasets.summary import summarize_dataset
@@ -146,6 +149,47 @@ def build_parser() -> argparse.ArgumentParser:
     combine.add_argument("--description", default=None, help="default: names the combined datasets")
     combine.add_argument("--overwrite", action="store_true", help="replace an existing dataset with the same id")
 
+    buffer = commands.add_parser(
+        "from-replay-buffer",
+        help="write the transitions of an SB3 replay buffer (model.save_replay_buffer) as a dataset",
+        description="Write the transitions of a replay buffer saved with save_replay_buffer (SAC, TD3, ..., MOORL) as a "
+        "Minari dataset: one episode per stretch between SB3's dones, values in the environment's units. The file is "
+        "only read (it is a pickle: convert only files you trust).",
+    )
+    buffer.add_argument("buffer", help="the replay buffer file (.pkl) written by model.save_replay_buffer(path)")
+    buffer.add_argument("--env", required=True, help="gymnasium id of the environment the buffer was filled in")
+    buffer.add_argument(
+        "--dataset-id", "--id", dest="dataset_id", required=True, help="id of the new dataset, e.g. local/pendulum/sac-v0"
+    )
+    buffer.add_argument(
+        "--env-kwargs", type=_json_dict, default=None, help="JSON keyword arguments of gym.make (recorded in the dataset)"
+    )
+    buffer.add_argument(
+        "--raw-actions",
+        action="store_true",
+        help="the buffer holds the actions the environment took (filled by hand with replay_buffer.add), not SB3's "
+        "Box actions rescaled to [-1, 1]",
+    )
+    buffer.add_argument(
+        "--dones-as",
+        choices=DONES_AS,
+        default=None,
+        help="for a buffer without timeouts (handle_timeout_termination=False, as optimize_memory_usage needs): what its "
+        "dones are (default: terminations, what SB3 trained on)",
+    )
+    buffer_ref = buffer.add_argument_group("reference scores (default: none)")
+    buffer_ref.add_argument("--ref-min-score", type=float, default=None, help="random return (default: measured)")
+    buffer_ref.add_argument("--ref-max-score", type=float, default=None, help="expert return")
+    buffer_ref.add_argument("--ref-random-episodes", type=int, default=100, help="episodes to measure random (default: 100)")
+    buffer_ref.add_argument("--ref-seed", type=int, default=REF_SEED, help=f"seed of the measurement (default: {REF_SEED})")
+    buffer_out = buffer.add_argument_group("output")
+    buffer_out.add_argument("--overwrite", action="store_true", help="replace an existing dataset with the same id")
+    buffer_out.add_argument("--no-jpeg", action="store_true", help="store image observations raw (no JPEG encoding)")
+    buffer_out.add_argument("--author", default=None)
+    buffer_out.add_argument("--code-permalink", default=None)
+    buffer_out.add_argument("--description", default=None, help="text prepended to the generated description")
+    buffer_out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
     info = commands.add_parser("info", help="print a dataset's summary (returns, normalised score, size)")
     info.add_argument("dataset_ids", nargs="+", help="local dataset ids")
     info.add_argument("--json", action="store_true", help="print JSON")
@@ -200,6 +244,25 @@ def main(argv: Sequence[str] | None = None) -> None:
                 jpeg_encoding=not args.no_jpeg,
                 overwrite=args.overwrite,
                 progress=not (args.no_progress or args.quiet),
+                verbose=0 if args.quiet else 1,
+            )
+        elif args.command == "from-replay-buffer":
+            dataset_from_replay_buffer(
+                args.buffer,
+                args.env,
+                args.dataset_id,
+                env_kwargs=args.env_kwargs,
+                scaled_actions=not args.raw_actions,
+                dones_as=args.dones_as,
+                ref_min_score=args.ref_min_score,
+                ref_max_score=args.ref_max_score,
+                ref_random_episodes=args.ref_random_episodes,
+                ref_seed=args.ref_seed,
+                description=args.description,
+                author=args.author,
+                code_permalink=args.code_permalink,
+                jpeg_encoding=not args.no_jpeg,
+                overwrite=args.overwrite,
                 verbose=0 if args.quiet else 1,
             )
         elif args.command == "combine":
