@@ -8,18 +8,33 @@ written, and the older checkpoints are removed after it.
 
 A replay buffer is pickled with its filled rows only (``CompactReplayBuffer``): SB3 pickles the whole preallocated
 buffer, 294 MiB for a 1M-transition Walker2d buffer however few transitions it holds (2.9 MiB here at 10K).
+``CompactReplayBufferMixin`` gives an algorithm both ways: it saves compact buffers, and refuses to load a file that
+cannot be read or was filled by another environment or model (the model keeps its own buffer).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
+import pathlib
+import pickle
 import shutil
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.save_util import save_to_pkl
+
+from sb3_moorl.offline.buffer import n_step_settings
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    _Algorithm = OffPolicyAlgorithm  # what the mixin is mixed into, for mypy
+else:
+    _Algorithm = object
 
 LATEST = "latest"
 STATE = "state.json"
@@ -167,3 +182,70 @@ def restore_replay_buffer(
     else:
         buffer.__dict__.update(state)
     return buffer
+
+
+class CompactReplayBufferMixin(_Algorithm):
+    """
+    An off-policy algorithm's replay buffer files: saved with their filled rows only (``CompactReplayBuffer``), and
+    loaded only where they fit the model. It goes before ``OffPolicyAlgorithm`` in the algorithm's bases.
+    """
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """
+        Save the online replay buffer as a pickle file, its filled rows only: SB3 pickles the whole preallocated
+        buffer (294 MiB for a 1M-transition Walker2d buffer, whatever it holds). ``load_replay_buffer`` (SB3's, in MOORL
+        or any other algorithm) reads it back at full size.
+
+        :param path: Path to the file where the replay buffer should be saved (created if necessary)
+        """
+        assert self.replay_buffer is not None, "The replay buffer is not defined"
+        save_to_pkl(path, CompactReplayBuffer(self.replay_buffer), self.verbose)
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
+        """
+        Load a replay buffer from a pickle file (see ``OffPolicyAlgorithm.load_replay_buffer``), refusing one that
+        cannot be read or was filled by another environment or model (observation or action space, number of
+        environments, n-step returns): SB3 would store the next transitions in it, broadcast to its shapes, fail at
+        the first batch, or change the returns. On any error the model keeps its own buffer.
+
+        :param path: Path to the pickled replay buffer
+        :param truncate_last_traj: With ``HerReplayBuffer``, whether the last episode in the buffer is taken as
+            finished (it is then truncated), rather than continued by the next steps
+        """
+        # SB3 loads a buffer into a model that has none (`del model.replay_buffer`, as its HER tests do): the n-step
+        # returns are then compared with none (issue #36), the spaces and the number of environments still are
+        had_buffer = "replay_buffer" in self.__dict__
+        own_buffer: ReplayBuffer | None = self.__dict__.get("replay_buffer")
+        own_n_step = None if own_buffer is None else n_step_settings(self.replay_buffer, self.gamma)
+        try:
+            super().load_replay_buffer(path, truncate_last_traj)
+            assert self.replay_buffer is not None
+            checks: list[tuple[str, Any, Any]] = [
+                ("observation space", self.replay_buffer.observation_space, self.observation_space),
+                ("action space", self.replay_buffer.action_space, self.action_space),
+                ("number of environments", self.replay_buffer.n_envs, self.n_envs),
+            ]
+            if own_n_step is not None:
+                # the offline returns follow the online buffer's (issue #15)
+                checks.append(("n-step returns (n_steps, gamma)", n_step_settings(self.replay_buffer, self.gamma), own_n_step))
+            mismatches = [
+                f"{what} {found} where the model has {expected}" for what, found, expected in checks if found != expected
+            ]
+            if mismatches:
+                raise ValueError(
+                    f"The replay buffer in {path} was filled by another environment or model: its "
+                    f"{'; its '.join(mismatches)}. Load it into a model of the environment (number of environments, "
+                    "n_steps) that filled it."
+                )
+        except BaseException as error:
+            # SB3 sets the buffer before its own checks: the model keeps its own, or stays without one
+            if had_buffer:
+                self.replay_buffer = own_buffer
+            else:
+                self.__dict__.pop("replay_buffer", None)
+            if isinstance(error, (pickle.UnpicklingError, EOFError)):
+                raise ValueError(
+                    f"The replay buffer file {path} cannot be read ({type(error).__name__}: {error}): it is truncated "
+                    "or not a pickle. Load a complete file written by save_replay_buffer()."
+                ) from error
+            raise

@@ -7,6 +7,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from minari import MinariDataset
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import get_action_dim, get_obs_shape
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
@@ -24,6 +25,16 @@ def actions_outside_bounds(values: np.ndarray, low: np.ndarray, high: np.ndarray
         refuses, and the dataset writer and collection with it (NaN is not caught here: check finiteness first)
     """
     return (values < low - ACTION_BOUND_TOLERANCE) | (values > high + ACTION_BOUND_TOLERANCE)
+
+
+def n_step_settings(replay_buffer: ReplayBuffer | None, gamma: float) -> tuple[int, float]:
+    """
+    :return: ``n_steps`` and gamma of the returns an online replay buffer computes (SB3 ignores a model's ``n_steps``
+        beside a custom ``replay_buffer_class``), which the offline buffer's follow (issue #15)
+    """
+    if isinstance(replay_buffer, NStepReplayBuffer):
+        return replay_buffer.n_steps, replay_buffer.gamma
+    return 1, gamma
 
 
 def _inconsistent_files(dataset_id: str) -> str:

@@ -11,6 +11,8 @@ from minari.storage.datasets_root_dir import get_dataset_path
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecTransposeImage
 
+from sb3_moorl.offline.store import minari_store
+
 # Observation spaces SB3's replay buffers store and its policies preprocess (one-hot / float), besides Box
 DISCRETE_OBSERVATION_SPACES = (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 
@@ -18,13 +20,6 @@ _OFFLINE_WAYS = (
     "point the MINARI_DATASETS_PATH environment variable at a folder that holds the dataset, "
     "or build one locally with `python -m sb3_moorl.datasets collect ...`"
 )
-
-
-def _minari_store() -> str:
-    # Imported here: importing the datasets package at `import sb3_moorl` time is not needed for training
-    from sb3_moorl.datasets.store import minari_store
-
-    return minari_store()
 
 
 def load_minari_dataset(
@@ -50,13 +45,13 @@ def load_minari_dataset(
             raise ConnectionError(
                 f"Could not download offline dataset '{dataset_id}' from Minari's remote "
                 f"({type(error).__name__}: {error}). Without network: copy the dataset into the local Minari store "
-                f"({_minari_store()}) and train with `download_dataset=False`, {_OFFLINE_WAYS}."
+                f"({minari_store()}) and train with `download_dataset=False`, {_OFFLINE_WAYS}."
             ) from error
     try:
         dataset = minari.load_dataset(dataset_id)
     except FileNotFoundError as error:
         raise FileNotFoundError(
-            f"Offline dataset '{dataset_id}' is not in the local Minari store ({_minari_store()}). "
+            f"Offline dataset '{dataset_id}' is not in the local Minari store ({minari_store()}). "
             f"Download it with `minari download {dataset_id}` (or pass `download_dataset=True`), "
             f"{_OFFLINE_WAYS}."
         ) from error

@@ -1,0 +1,126 @@
+"""MOORL's constructor arguments: the values they take, their checks, and the string options turned into numbers."""
+
+from typing import Any, Literal
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
+
+from sb3_moorl.offline.mixin import N_STEP_SHIFT_ERROR
+
+SamplingMode = Literal["pick_buffer", "symmetric", "offline_then_online"]
+SAMPLING_MODES = ("pick_buffer", "symmetric", "offline_then_online")
+TargetUpdateSource = Literal["inner", "meta"]
+MetaUpdateNetworks = Literal["actor_critic", "critic", "actor"]
+
+
+class NStepDictObservationError(ValueError, AssertionError):
+    """
+    n-step returns asked for with Dict observations. A ``ValueError`` that names the fix, and an ``AssertionError``
+    too, so that code written against SB3's assertion for the same case still catches it (issue #36).
+    """
+
+
+# The arguments check_arguments reads from a model, besides its online buffer's n-step settings
+CHECKED_ARGUMENTS = (
+    "inner_steps",
+    "sampling_mode",
+    "meta_update_networks",
+    "meta_horizon",
+    "target_update_source",
+    "offline_ratio",
+    "reward_shift",
+    "meta_optimizer_kwargs",
+)
+
+
+def check_arguments(
+    *,
+    inner_steps: int,
+    sampling_mode: str,
+    meta_update_networks: str,
+    meta_horizon: int | None,
+    target_update_source: str,
+    offline_ratio: float,
+    n_step_settings: tuple[int, float],
+    reward_shift: float,
+    meta_optimizer_kwargs: dict[str, Any],
+) -> None:
+    """
+    Raise a ``ValueError`` that names the accepted values for an argument outside them.
+
+    :param n_step_settings: ``n_steps`` and gamma of the returns the online buffer computes (SB3 ignores ``n_steps``
+        beside a custom ``replay_buffer_class``)
+    """
+    if inner_steps < 1:
+        raise ValueError(f"inner_steps must be at least 1, got {inner_steps}.")
+    if sampling_mode not in SAMPLING_MODES:
+        raise ValueError(f"sampling_mode must be one of {SAMPLING_MODES}, got {sampling_mode!r}.")
+    if meta_update_networks not in ("actor_critic", "critic", "actor"):
+        raise ValueError(f"meta_update_networks must be 'actor_critic', 'critic' or 'actor', got {meta_update_networks!r}.")
+    if meta_horizon is not None and meta_horizon < 1:
+        raise ValueError(f"meta_horizon must be a positive number of environment steps or None, got {meta_horizon}.")
+    if target_update_source not in ("inner", "meta"):
+        raise ValueError(f"target_update_source must be 'inner' or 'meta', got {target_update_source!r}.")
+    if not 0.0 <= offline_ratio <= 1.0:
+        raise ValueError(f"offline_ratio must be in [0, 1], got {offline_ratio}.")
+    n_steps, gamma = n_step_settings
+    if n_steps > 1 and reward_shift != 0.0 and gamma == 1.0:
+        raise ValueError(N_STEP_SHIFT_ERROR)
+    if "lr" in meta_optimizer_kwargs:
+        raise ValueError(
+            "meta_optimizer_kwargs must not set 'lr': the meta step size is `meta_learning_rate` (a number or a "
+            "schedule of the run's progress)."
+        )
+
+
+def check_n_step_observations(
+    n_steps: int, replay_buffer_class: type[ReplayBuffer] | None, observation_space: spaces.Space
+) -> None:
+    """Raise ``NStepDictObservationError`` for n-step returns on Dict observations (SB3 asserts it, no way out named)."""
+    if n_steps > 1 and replay_buffer_class is None and isinstance(observation_space, spaces.Dict):
+        raise NStepDictObservationError(
+            f"n-step returns (n_steps={n_steps}) need Box observations: SB3's NStepReplayBuffer does not "
+            "support Dict observation spaces. Use n_steps=1 with MultiInputPolicy."
+        )
+
+
+def is_configured_n_step_buffer(
+    n_steps: int, gamma: float, replay_buffer_class: type[ReplayBuffer] | None, replay_buffer_kwargs: dict[str, Any]
+) -> bool:
+    """Whether the online buffer is an n-step buffer set up with the model's ``n_steps`` and ``gamma``."""
+    return (
+        n_steps > 1
+        and replay_buffer_class is not None
+        and issubclass(replay_buffer_class, NStepReplayBuffer)
+        and replay_buffer_kwargs.get("n_steps") == n_steps
+        and replay_buffer_kwargs.get("gamma") == gamma
+    )
+
+
+def initial_temperature(ent_coef: str) -> float:
+    """
+    :param ent_coef: 'auto' or 'auto_<initial temperature>'
+    :return: the initial entropy temperature: the written one, or the paper's 1.0
+    """
+    init_value = 1.0
+    if "_" in ent_coef:
+        written = ent_coef.split("_", 1)[1]
+        try:
+            init_value = float(written)
+        except ValueError:
+            init_value = float("nan")
+        if not (np.isfinite(init_value) and init_value > 0.0):
+            raise ValueError(
+                f"ent_coef={ent_coef!r}: 'auto_<initial temperature>' needs a finite number above 0 "
+                "(e.g. 'auto_0.1'); 'auto' starts at the paper's 1.0."
+            )
+    return init_value
+
+
+def target_entropy_of(target_entropy: str | float, action_space: spaces.Space) -> float:
+    """:return: ``target_entropy``; for 'auto', the paper's ``-dim(A) / 2`` (SAC uses ``-dim(A)``)"""
+    if target_entropy == "auto":
+        assert action_space.shape is not None
+        return float(-np.prod(action_space.shape) / 2)
+    return float(target_entropy)
