@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from aggregates import Aggregate, compute, figures, plot, report_lines
 
 NOT_RECORDED = "not recorded"  # a cell older than a record (versions, machine)
 LAST_EVALUATIONS = 10  # the steadiness table's window: 55K-100K of a 100K run evaluated every 5K (issue #18)
@@ -116,10 +117,11 @@ def write_report(
     seeds: Sequence[int],
     output: str,
     studies: Sequence[Study] = (),
+    aggregates: Sequence[Aggregate] | None = None,
 ) -> None:
     """
     Write ``results.md`` and ``curves.png``, ``ablation_k.png``, ``q_values.png``, ``investigation.png`` into ``output``,
-    and a section and a figure per study.
+    a section and a figure per study, and the aggregates over tasks with their figures (where rliable is installed).
 
     :param cells: the finished cells (one dict per results file)
     :param tasks: the task table of ``learning.py``
@@ -129,6 +131,7 @@ def write_report(
     :param seeds: the seeds of a complete cell group
     :param output: folder of the report
     :param studies: groups of cells with their own section and figure (their methods leave ``investigation.png``)
+    :param aggregates: the groups of tasks aggregated with rliable (default: ``default_aggregates``)
     """
     by_key: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for cell in cells:
@@ -213,9 +216,14 @@ def write_report(
         )
     for study in studies:
         lines += _study_lines(study, by_key)
+    if aggregates is None:
+        aggregates = default_aggregates(tasks, main_methods, seeds, studies)
+    aggregate_results, rliable_missing = compute(aggregates, by_key)
+    lines += report_lines(aggregate_results, rliable_missing, LABELS)
     done = sum(len(v) for v in by_key.values())
-    figures = ["curves.png", "ablation_k.png", "q_values.png", "investigation.png", *(study.figure for study in studies)]
-    lines += ["", f"Cells done: {done}. Plots: {', '.join(f'`{name}`' for name in figures)}."]
+    plots = ["curves.png", "ablation_k.png", "q_values.png", "investigation.png", *(study.figure for study in studies)]
+    plots += figures(aggregate_results)
+    lines += ["", f"Cells done: {done}. Plots: {', '.join(f'`{name}`' for name in plots)}."]
     if cells:
         commits = sorted({cell["commit"][:10] for cell in cells})
         lines.append(f"Versions: {_tally(cells)}; commits {', '.join(commits)}.")
@@ -224,6 +232,67 @@ def write_report(
         file.write("\n".join(lines) + "\n")
     print("\n".join(lines))
     _plot(by_key, tasks, main_methods, ablation_task, ablation_methods, n_seeds, output, studies)
+    if rliable_missing is None:
+        plot(aggregate_results, COLORS, output)  # after _plot: matplotlib is there and on its Agg backend
+
+
+def default_aggregates(
+    tasks: Mapping[str, Any], main_methods: Sequence[str], seeds: Sequence[int], studies: Sequence[Study] = ()
+) -> list[Aggregate]:
+    """
+    The aggregates of issue #38: the 30K grid's tasks, with the main methods and the variants a study validated (its
+    ``protocol``); those variants' held-out tasks (the study's tasks, on which the screening did not choose them);
+    and each longer budget (a study ``based_on`` the 30K grid). A variant with seeds missing on some 30K task leaves
+    the first aggregate (the report names the cells it misses) and is compared on its held-out tasks.
+    """
+    validations = [study for study in studies if study.protocol]
+    variants = [
+        method
+        for study in validations
+        for method in study.methods
+        if method not in study.references and method not in main_methods
+    ]
+    methods = (*main_methods, *dict.fromkeys(variants))
+    comparisons = [(first, second) for first, second, _ in COMPARISONS if {first, second} <= set(main_methods)]
+    validated = [
+        (variant, reference)
+        for study in validations
+        for variant in study.methods
+        if variant not in study.references
+        for reference in study.references
+    ]
+    aggregates = [
+        Aggregate(f"30K grid: {len(tasks)} tasks", tuple(tasks), methods, tuple(seeds), comparisons + validated, "30k")
+    ]
+    for study in validations:
+        aggregates.append(
+            Aggregate(
+                f"{study.title}: its {len(study.tasks)} held-out tasks",
+                tuple(study.tasks),
+                methods,
+                tuple(study.seeds),
+                # the protocol's comparisons only: the probability of improvement is the report's slow part, and the
+                # other pairs are the first aggregate's, on all its tasks
+                [pair for pair in validated if pair[0] in study.methods],
+                os.path.splitext(study.figure)[0],
+                "The tasks on which the validated variants were not chosen (the screening's were its tuning tasks), "
+                "with every method of the 30K grid.",
+            )
+        )
+    for study in studies:
+        if study.based_on:
+            variant = next(method for method in study.methods if method not in study.references)
+            aggregates.append(
+                Aggregate(
+                    study.title,
+                    tuple(study.tasks),
+                    tuple(study.methods),
+                    tuple(study.seeds),
+                    [(variant, reference) for reference in study.references],
+                    os.path.splitext(study.figure)[0],
+                )
+            )
+    return aggregates
 
 
 def _study_cells(

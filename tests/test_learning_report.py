@@ -8,7 +8,15 @@ from typing import Any
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
+import aggregates  # type: ignore[import-not-found]
 from learning_report import write_report  # type: ignore[import-not-found]
+
+
+@pytest.fixture(autouse=True)
+def _few_bootstrap_replications(monkeypatch: Any) -> None:
+    """The report's aggregates (tests/test_aggregates.py checks them) with few replications: seconds, not minutes."""
+    for name, reps in (("INTERVAL_REPS", 100), ("PROFILE_REPS", 10), ("IMPROVEMENT_REPS", 10)):
+        monkeypatch.setattr(aggregates, name, reps)
 
 
 def _cell(task: str, method: str, seed: int, scores: list[float], q_values: list[float]) -> dict[str, Any]:
