@@ -20,7 +20,7 @@ import os
 import pathlib
 import pickle
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -127,6 +127,11 @@ class CompactReplayBuffer:
     ``HerReplayBuffer``'s ``ep_start``...), and only where they are all zeros: unwritten, as SB3 allocates them.
     Any other array (``HerReplayBuffer``'s ``infos``, of empty dicts) is pickled whole.
 
+    A next observation that is, bit for bit, the observation of the row after it (every step of an episode but its
+    last, for one environment's column) is not pickled twice: the file keeps a mask of those rows and the next
+    observations of the others, about half of a Box buffer's bytes (issue #35: the learning cells' checkpoints are
+    committed, 31 MiB instead of 45 MiB for a 100K-step HalfCheetah buffer).
+
     :param buffer: The replay buffer to pickle
     """
 
@@ -152,22 +157,83 @@ class CompactReplayBuffer:
             elif isinstance(value, dict) and (keys := [key for key, item in value.items() if can_cut(item)]):
                 state[name] = {key: item[:n_rows] if key in keys else item for key, item in value.items()}
                 cut.extend((name, key) for key in keys)  # DictReplayBuffer's observations
-        return restore_replay_buffer, (type(buffer), state, size, cut)
+        shared = _share_next_observations(state)
+        return restore_replay_buffer, (type(buffer), state, size, cut, shared)
+
+
+def _successor_mask(observations: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
+    """Rows x environments where the next observation is, bit for bit, the observation of the next row."""
+    n_rows, n_envs = observations.shape[:2]
+    mask = np.zeros((n_rows, n_envs), dtype=bool)
+    if n_rows > 1:
+        # Bits, not values: 0.0 == -0.0 and NaN != NaN, and the restored row must be the same bytes
+        now = np.ascontiguousarray(next_observations[:-1]).view(np.uint8).reshape(n_rows - 1, n_envs, -1)
+        later = np.ascontiguousarray(observations[1:]).view(np.uint8).reshape(n_rows - 1, n_envs, -1)
+        mask[:-1] = (now == later).all(axis=-1)
+    return mask
+
+
+def _share_next_observations(state: dict[str, Any]) -> list[tuple[str | None, np.ndarray]]:
+    """Keep only the next observations that are not the next row's observation (``state`` changed in place)."""
+    observations, next_observations = state.get("observations"), state.get("next_observations")
+    if isinstance(observations, np.ndarray) and isinstance(next_observations, np.ndarray):
+        pairs: list[tuple[str | None, np.ndarray, np.ndarray]] = [(None, observations, next_observations)]
+    elif (
+        isinstance(observations, dict)
+        and isinstance(next_observations, dict)
+        and observations.keys() == next_observations.keys()
+    ):
+        pairs = [(key, observations[key], next_observations[key]) for key in observations]
+    else:
+        return []  # optimize_memory_usage: no next observations are stored
+    shared: list[tuple[str | None, np.ndarray]] = []
+    for key, now, following in pairs:
+        if not (isinstance(now, np.ndarray) and isinstance(following, np.ndarray)):
+            continue
+        if now.ndim < 2 or now.shape != following.shape or now.dtype != following.dtype or now.dtype.hasobject:
+            continue
+        mask = _successor_mask(now, following)
+        if not mask.any():
+            continue
+        if key is None:
+            state["next_observations"] = following[~mask]
+        else:
+            state["next_observations"] = {**state["next_observations"], key: following[~mask]}
+        shared.append((key, mask))
+    return shared
 
 
 def restore_replay_buffer(
-    buffer_class: type[ReplayBuffer], state: dict[str, Any], buffer_size: int, cut: list[tuple[str, str | None]]
+    buffer_class: type[ReplayBuffer],
+    state: dict[str, Any],
+    buffer_size: int,
+    cut: list[tuple[str, str | None]],
+    shared: Sequence[tuple[str | None, np.ndarray]] = (),
 ) -> ReplayBuffer:
     """
-    Rebuild a replay buffer pickled by ``CompactReplayBuffer``: the cut arrays get their unfilled rows back, as zeros.
-    Saved files name this function: it must stay importable as ``sb3_moorl.checkpoints.restore_replay_buffer``.
+    Rebuild a replay buffer pickled by ``CompactReplayBuffer``: the cut arrays get their unfilled rows back, as zeros,
+    and the next observations the file shares with the next row's observation are copied back from it. Saved files
+    name this function: it must stay importable as ``sb3_moorl.checkpoints.restore_replay_buffer`` (files written
+    before issue #35 call it without ``shared``).
 
     :param buffer_class: The buffer's class
     :param state: Its pickled state, with the cut arrays holding their filled rows only
     :param buffer_size: The buffer's capacity
     :param cut: The cut arrays, as ``(attribute, key)``; ``key`` is None for an array, a key for a dict of arrays
+    :param shared: The next observations left out, as ``(key, mask)``: ``key`` as in ``cut`` (of
+        ``next_observations``), ``mask`` the rows x environments whose next observation is the next row's observation
     :return: The replay buffer
     """
+    for key, mask in shared:
+        observations = state["observations"] if key is None else state["observations"][key]
+        stored = state["next_observations"] if key is None else state["next_observations"][key]
+        next_observations = np.empty_like(observations)
+        next_observations[:-1][mask[:-1]] = observations[1:][mask[:-1]]
+        next_observations[~mask] = stored
+        if key is None:
+            state["next_observations"] = next_observations
+        else:
+            state["next_observations"][key] = next_observations
     for name, key in cut:  # the state is the unpickled copy: filled in place
         rows = state[name] if key is None else state[name][key]
         full = np.zeros((buffer_size, *rows.shape[1:]), dtype=rows.dtype)

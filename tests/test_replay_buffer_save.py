@@ -14,6 +14,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 from sb3_moorl import MOORL
+from sb3_moorl.checkpoints import CompactReplayBuffer
 
 gym.register_envs(gymnasium_robotics)
 
@@ -193,3 +194,57 @@ def test_replay_buffer_of_another_environment_refused_by_a_model_without_one(tmp
     with pytest.raises(ValueError, match="cannot be read"):
         model.load_replay_buffer(tmp_path / "garbage.pkl")
     assert "replay_buffer" not in model.__dict__
+
+
+def test_next_observations_shared_with_the_next_row_are_pickled_once(tmp_path):
+    """Issue #35: within an episode the next observation is the next row's observation; the file holds it once."""
+    model = MOORL("MlpPolicy", gym.make("Pendulum-v1", max_episode_steps=100), **COLLECT)
+    model.learn(250)
+    buffer = model.replay_buffer
+    assert buffer is not None and buffer.pos == 250
+    _, (_, state, _, _, shared) = CompactReplayBuffer(buffer).__reduce__()
+    # the next observations kept: the two episode ends (rows 99, 199: the terminal observation, then a reset), the
+    # newest row (its successor is not written yet) and row 250 (kept for optimize_memory_usage, unwritten here)
+    assert state["next_observations"].shape == (4, 3) and len(shared) == 1
+    ((key, mask),) = shared
+    assert key is None and mask.shape == (251, 1) and np.flatnonzero(~mask[:, 0]).tolist() == [99, 199, 249, 250]
+    model.save_replay_buffer(tmp_path / "shared.pkl")
+    _assert_same_buffer(load_from_pkl(tmp_path / "shared.pkl"), buffer)
+
+
+def test_shared_next_observations_come_back_bit_for_bit(tmp_path):
+    """Rows are compared by their bits: -0.0 is not 0.0, and a NaN row is shared with the same NaN bits."""
+    buffer = ReplayBuffer(10, gym.spaces.Box(-np.inf, np.inf, (2,)), gym.spaces.Box(-1, 1, (1,)))
+    observations = np.arange(16, dtype=np.float32).reshape(8, 2)
+    observations[3] = [-0.0, np.nan]
+    for i in range(7):
+        next_observation = observations[i + 1].copy()
+        if i == 2:
+            next_observation[0] = 0.0  # +0.0 where the next row holds -0.0: equal values, other bits
+        buffer.add(observations[i], next_observation, np.zeros(1), np.zeros(1), np.zeros(1), [{}])
+    save_to_pkl(tmp_path / "buffer.pkl", CompactReplayBuffer(buffer))
+    loaded = load_from_pkl(tmp_path / "buffer.pkl")
+    _assert_same_buffer_bits(loaded, buffer)
+    assert not np.signbit(loaded.next_observations[2, 0, 0]) and np.isnan(loaded.next_observations[2, 0, 1])
+
+
+def test_a_file_written_before_shared_next_observations_still_loads():
+    """Files written before issue #35 call restore_replay_buffer without `shared`."""
+    from sb3_moorl.checkpoints import restore_replay_buffer
+
+    model = MOORL("MlpPolicy", "Pendulum-v1", **COLLECT)
+    model.learn(60)
+    buffer = model.replay_buffer
+    assert buffer is not None
+    state = {
+        name: value[:61] if isinstance(value, np.ndarray) and len(value) == 5000 else value
+        for name, value in vars(buffer).items()
+    }
+    cut = [(name, None) for name, value in vars(buffer).items() if isinstance(value, np.ndarray) and len(value) == 5000]
+    _assert_same_buffer(restore_replay_buffer(type(buffer), state, 5000, cut), buffer)
+
+
+def _assert_same_buffer_bits(loaded: ReplayBuffer, saved: ReplayBuffer) -> None:
+    for name in ("observations", "next_observations", "actions", "rewards", "dones"):
+        a, b = getattr(loaded, name), getattr(saved, name)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
