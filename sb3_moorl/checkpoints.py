@@ -130,7 +130,7 @@ class CompactReplayBuffer:
     A next observation that is, bit for bit, the observation of the row after it (every step of an episode but its
     last, for one environment's column) is not pickled twice: the file keeps a mask of those rows and the next
     observations of the others, about half of a Box buffer's bytes (issue #35: the learning cells' checkpoints are
-    committed, 31 MiB instead of 45 MiB for a 100K-step HalfCheetah buffer).
+    committed; a 10K-step HalfCheetah buffer, float64 observations, is 1.73 MB instead of 3.08 MB).
 
     :param buffer: The replay buffer to pickle
     """
