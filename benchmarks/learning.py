@@ -604,7 +604,9 @@ def main() -> None:
     elif args.command == "cell":
         run_cell(args.task, args.method, args.seed, args.progress_bar, args.timesteps, args.eval_freq)
     elif args.command == "report":
-        from learning_report import Study, write_report  # type: ignore[import-not-found]
+        import paper_budget  # type: ignore[import-not-found]
+        from aggregates import Aggregate  # type: ignore[import-not-found]
+        from learning_report import Study, default_aggregates, write_report  # type: ignore[import-not-found]
 
         studies = [
             Study(
@@ -636,18 +638,30 @@ def main() -> None:
                 "long_runs.png",
                 LONG_TASKS,
             ),
-            Study(
-                "The paper's budget, 300K steps (issue #35)",
-                ("halfcheetah-medium-300k",),
-                LONG_METHODS,
-                ("symmetric",),
-                SEEDS,
-                "long_300k.png",
-                {"halfcheetah-medium-300k": "halfcheetah-medium"},
-            ),
         ]
         main_tasks = {name: TASKS[name] for name in MAIN_TASKS}
-        write_report(load_cells(), main_tasks, MAIN_METHODS, ABLATION_TASK, ABLATION_METHODS, SEEDS, RESULTS, studies)
+        cells = load_cells()
+        # Issue #35: the 300K cells outlive sessions; the running ones are reported from their latest checkpoint
+        budget_tasks, budget = tuple(PAPER_BUDGET_TASKS), TASKS["halfcheetah-medium-300k"].timesteps
+        running = paper_budget.running_cells(paper_budget_grid(), cells, checkpoint_folder)
+        budget_cells = [cell for cell in cells if cell["task"] in PAPER_BUDGET_TASKS] + running
+        title = "The paper's budget, 300K steps (issue #35)"
+        budget_lines = paper_budget.section_lines(title, budget_tasks, LONG_METHODS, SEEDS, budget_cells, budget)
+        comparison = [(LONG_METHODS[0], LONG_METHODS[1])]  # finished cells only: the aggregate of complete runs
+        aggregates = default_aggregates(main_tasks, MAIN_METHODS, SEEDS, studies)
+        aggregates.append(Aggregate(title, budget_tasks, LONG_METHODS, SEEDS, comparison, "paper_budget"))
+        write_report(
+            cells, main_tasks, MAIN_METHODS, ABLATION_TASK, ABLATION_METHODS, SEEDS, RESULTS, studies, aggregates,
+            budget_lines, [paper_budget.FIGURE],
+        )  # fmt: skip
+        # beside each 300K task, the 100K runs of the same 30K task (their meta step annealed over 100K)
+        shorter = {
+            task: (hundred_k, [cell for cell in cells if cell["task"] == hundred_k])
+            for task, base in PAPER_BUDGET_TASKS.items()
+            for hundred_k, its_base in LONG_TASKS.items()
+            if base is not None and its_base == base
+        }
+        paper_budget.plot(budget_tasks, LONG_METHODS, SEEDS, budget_cells, budget, RESULTS, shorter)
     elif args.command == "list":
         command_list(args)
     elif args.command == "datasets":

@@ -118,6 +118,8 @@ def write_report(
     output: str,
     studies: Sequence[Study] = (),
     aggregates: Sequence[Aggregate] | None = None,
+    extra_lines: Sequence[str] = (),
+    extra_figures: Sequence[str] = (),
 ) -> None:
     """
     Write ``results.md`` and ``curves.png``, ``ablation_k.png``, ``q_values.png``, ``investigation.png`` into ``output``,
@@ -132,6 +134,8 @@ def write_report(
     :param output: folder of the report
     :param studies: groups of cells with their own section and figure (their methods leave ``investigation.png``)
     :param aggregates: the groups of tasks aggregated with rliable (default: ``default_aggregates``)
+    :param extra_lines: sections written after the studies' (issue #35: the paper's budget, running cells included)
+    :param extra_figures: the figures those sections' writers make, listed with the others
     """
     by_key: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for cell in cells:
@@ -216,12 +220,14 @@ def write_report(
         )
     for study in studies:
         lines += _study_lines(study, by_key)
+    lines += extra_lines
     if aggregates is None:
         aggregates = default_aggregates(tasks, main_methods, seeds, studies)
     aggregate_results, rliable_missing = compute(aggregates, by_key)
     lines += report_lines(aggregate_results, rliable_missing, LABELS)
     done = sum(len(v) for v in by_key.values())
     plots = ["curves.png", "ablation_k.png", "q_values.png", "investigation.png", *(study.figure for study in studies)]
+    plots += extra_figures
     plots += figures(aggregate_results)
     lines += ["", f"Cells done: {done}. Plots: {', '.join(f'`{name}`' for name in plots)}."]
     if cells:

@@ -1,0 +1,233 @@
+"""
+The paper's own budget (issue #35): MOORL against symmetric sampling over 300K steps, from the finished cells and,
+for the cells still running (5 to 7 h each, over several sessions), from their latest checkpoint. A running cell is
+reported as such, at the step its checkpoint reached: a partial result, never a final one.
+
+    python benchmarks/learning.py report   # writes this section into results.md, and paper_budget.png
+"""
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from learning_report import COLORS, LABELS, LAST_EVALUATIONS, _format
+
+# Where the issue compares the two methods inside the same runs, paired by seed
+COMPARISON_STEPS = (30_000, 100_000, 200_000, 300_000)
+FIGURE = "paper_budget.png"
+
+Cell = dict[str, Any]
+
+
+def running_cells(grid: Sequence[tuple[str, str, int]], finished: Sequence[Cell], checkpoint_folder: Any) -> list[Cell]:
+    """
+    The grid's unfinished cells that have a checkpoint, as cells: their evaluations so far, ``running`` set.
+
+    :param grid: the (task, method, seed) cells
+    :param finished: the finished cells (a cell with a results file is never read from a checkpoint)
+    :param checkpoint_folder: ``(task, method, seed) -> folder`` of a cell's checkpoints
+    :return: one dict per running cell, with the keys of a results file's that the report reads
+    """
+    from sb3_moorl.checkpoints import read_checkpoint
+
+    done = {(cell["task"], cell["method"], cell["seed"]) for cell in finished}
+    cells = []
+    for task, method, seed in grid:
+        if (task, method, seed) in done:
+            continue
+        state = read_checkpoint(checkpoint_folder(task, method, seed))
+        if state is None:
+            continue
+        history = state["history"]
+        cells.append(
+            {
+                "task": task,
+                "method": method,
+                "seed": seed,
+                "timesteps": [int(step) for step in history["timesteps"]],
+                "normalized_score": [float(score) for score in history["normalized_score"]],
+                "q_value": [float(q) for q in state["q_value"]],
+                "running": True,
+                "num_timesteps": int(state["num_timesteps"]),
+            }
+        )
+    return cells
+
+
+def _at(cell: Cell, step: int, key: str = "normalized_score") -> float | None:
+    return dict(zip(cell["timesteps"][: len(cell[key])], cell[key], strict=True)).get(step)
+
+
+def paired_difference(pairs: Sequence[tuple[float, float]]) -> str:
+    """The mean of the per-seed differences ± their standard error (none with one pair), and how many pairs."""
+    if not pairs:
+        return "—"
+    differences = np.array([ours - theirs for ours, theirs in pairs])
+    if len(differences) == 1:
+        return f"{differences[0]:+.1f} (n = 1)"
+    se = float(differences.std(ddof=1) / np.sqrt(len(differences)))
+    return f"{differences.mean():+.1f} ± {se:.1f} (n = {len(differences)})"
+
+
+def section_lines(
+    title: str,
+    tasks: Sequence[str],
+    methods: tuple[str, str],
+    seeds: Sequence[int],
+    cells: Sequence[Cell],
+    budget: int,
+) -> list[str]:
+    """
+    The section: what ran and how far, a table per (task, method), and ``methods[0] - methods[1]`` at
+    ``COMPARISON_STEPS`` inside the same runs, paired by seed.
+
+    :param title: the section's heading
+    :param tasks: its tasks
+    :param methods: (method, reference)
+    :param seeds: the seeds of a complete task
+    :param cells: finished and running cells of these tasks (running ones have ``running`` set)
+    :param budget: the cells' number of steps
+    """
+    method, reference = methods
+    by_key: dict[tuple[str, str], list[Cell]] = {}
+    for cell in cells:
+        if cell["task"] in tasks and cell["method"] in methods and cell["seed"] in seeds:
+            by_key.setdefault((cell["task"], cell["method"]), []).append(cell)
+    n_seeds = len(seeds)
+    n_finished = sum(not cell.get("running") for group in by_key.values() for cell in group)
+    n_cells = len(tasks) * len(methods) * n_seeds
+    lines = [
+        "",
+        f"## {title}",
+        "",
+        f"{n_finished} of {n_cells} cells finished"
+        + (" (a partial result: running cells are read from their latest checkpoint)." if n_finished < n_cells else "."),
+        "",
+        "| task | method | seed | steps done | state |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for task in tasks:
+        for name in methods:
+            for cell in sorted(by_key.get((task, name), []), key=lambda cell: cell["seed"]):
+                steps = cell["timesteps"][-1] if cell["timesteps"] else 0
+                state = f"running (checkpoint at {cell['num_timesteps']})" if cell.get("running") else "finished"
+                lines.append(f"| {task} | {LABELS[name]} | {cell['seed']} | {steps} of {budget} | {state} |")
+    lines += [
+        "",
+        f"Per run (mean ± SE over seeds; a running cell counts with its evaluations so far): the first evaluation, the "
+        f"latest (final where finished), the average over its evaluations, the mean and lowest of its last "
+        f"{LAST_EVALUATIONS} evaluations, and Q on dataset transitions at its latest evaluation.",
+        "",
+        f"| task | method | runs (running) | first evaluation | latest score | average | mean of the last {LAST_EVALUATIONS} "
+        f"| lowest of the last {LAST_EVALUATIONS} | latest Q |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for task in tasks:
+        for name in methods:
+            group = [cell for cell in by_key.get((task, name), []) if cell["normalized_score"]]
+            scores = [cell["normalized_score"] for cell in group]
+            tails = [run[-LAST_EVALUATIONS:] for run in scores]
+            running = sum(bool(cell.get("running")) for cell in group)
+            row = [
+                task,
+                LABELS[name],
+                f"{len(group)} ({running})",
+                _format([run[0] for run in scores], n_seeds),
+                _format([run[-1] for run in scores], n_seeds),
+                _format([float(np.mean(run)) for run in scores], n_seeds),
+                _format([float(np.mean(tail)) for tail in tails], n_seeds),
+                _format([min(tail) for tail in tails], n_seeds),
+                _format([cell["q_value"][-1] for cell in group if cell["q_value"]], n_seeds),
+            ]
+            lines.append("| " + " | ".join(row) + " |")
+    lines += [
+        "",
+        f"{LABELS[method]} - {LABELS[reference]} inside the same runs, paired by seed (the seeds where both runs reached "
+        "the step; n: how many): the mean of the per-seed differences ± their standard error.",
+        "",
+        "| task | " + " | ".join(f"at {step // 1000}K" for step in COMPARISON_STEPS) + " |",
+        "| --- |" + " --- |" * len(COMPARISON_STEPS),
+    ]
+    for task in tasks:
+        ours = {cell["seed"]: cell for cell in by_key.get((task, method), [])}
+        theirs = {cell["seed"]: cell for cell in by_key.get((task, reference), [])}
+        row = []
+        for step in COMPARISON_STEPS:
+            pairs = [(_at(ours[s], step), _at(theirs[s], step)) for s in sorted(ours.keys() & theirs.keys())]
+            row.append(paired_difference([(a, b) for a, b in pairs if a is not None and b is not None]))
+        lines.append(f"| {task} | " + " | ".join(row) + " |")
+    return lines
+
+
+def plot(
+    tasks: Sequence[str],
+    methods: tuple[str, str],
+    seeds: Sequence[int],
+    cells: Sequence[Cell],
+    budget: int,
+    output: str,
+    shorter: Mapping[str, tuple[str, Sequence[Cell]]] | None = None,
+) -> str:
+    """
+    Score and Q over the run, per seed (thin) and their mean (thick, over the seeds that reached each step), with
+    MOORL's meta step size (``1 - t / budget``, the default anneal) on the score panel, and the mean curves of a
+    shorter run of the task (``shorter``: task -> its name and cells) dashed beside them.
+
+    :return: the figure's file name
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(tasks), 2, figsize=(12, 4.0 * len(tasks)), squeeze=False)
+    for (score_ax, q_ax), task in zip(axes, tasks, strict=True):
+        for key, ax, ylabel in (
+            ("normalized_score", score_ax, "normalised score"),
+            ("q_value", q_ax, "mean Q on dataset batch"),
+        ):
+            for name in methods:
+                group = [c for c in cells if c["task"] == task and c["method"] == name and c["seed"] in seeds and c[key]]
+                for cell in group:
+                    ax.plot(cell["timesteps"][: len(cell[key])], cell[key], color=COLORS[name], alpha=0.3, linewidth=0.8)
+                if group:
+                    steps = sorted({step for cell in group for step in cell["timesteps"][: len(cell[key])]})
+                    values = [[v for c in group if (v := _at(c, step, key)) is not None] for step in steps]
+                    running = sum(bool(c.get("running")) for c in group)
+                    label = f"{LABELS[name]} ({len(group)} runs" + (f", {running} running)" if running else ")")
+                    ax.plot(
+                        steps, [np.mean(v) for v in values], "o-", color=COLORS[name], linewidth=2, markersize=3, label=label
+                    )
+                if shorter and task in shorter:
+                    short_name, short_cells = shorter[task]
+                    short = [c for c in short_cells if c["method"] == name and c[key]]
+                    if short:
+                        steps = sorted({step for cell in short for step in cell["timesteps"]})
+                        values = [[v for c in short if (v := _at(c, step, key)) is not None] for step in steps]
+                        ax.plot(
+                            steps,
+                            [np.mean(v) for v in values],
+                            "--",
+                            color=COLORS[name],
+                            linewidth=1.2,
+                            label=f"{LABELS[name]}, {short_name} ({len(short)} runs)",
+                        )
+            ax.set_title(f"{task}: {ylabel}")
+            ax.set_xlim(0, budget)
+            ax.set_xlabel("environment steps")
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+        step_ax = score_ax.twinx()
+        step_ax.plot([0, budget], [1.0, 0.0], ":", color="gray")
+        step_ax.set_ylim(0, 1.05)
+        step_ax.set_ylabel("MOORL's meta step size (dotted)", color="gray")
+        if score_ax.get_legend_handles_labels()[0]:
+            score_ax.legend(fontsize=7, loc="upper left")
+        else:
+            score_ax.text(0.5, 0.5, "no cells yet", ha="center", va="center", transform=score_ax.transAxes, color="gray")
+    fig.suptitle(f"The paper's budget: {LABELS[methods[0]]} and {LABELS[methods[1]]}, seeds {list(seeds)}")
+    fig.tight_layout()
+    fig.savefig(os.path.join(output, FIGURE), dpi=110)
+    plt.close(fig)
+    return FIGURE

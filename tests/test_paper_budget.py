@@ -1,0 +1,88 @@
+"""Issue #35's section of the learning report: the 300K cells, finished or still running (their latest checkpoint)."""
+
+import json
+import os
+import sys
+from typing import Any
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
+import paper_budget  # type: ignore[import-not-found]
+
+from sb3_moorl.checkpoints import write_checkpoint
+
+STEPS = [10_000 * (i + 1) for i in range(30)]  # a 300K run evaluated every 10K
+
+
+def _cell(method: str, seed: int, scores: list[float], task: str = "cheetah") -> dict[str, Any]:
+    return {
+        "task": task,
+        "method": method,
+        "seed": seed,
+        "timesteps": STEPS[: len(scores)],
+        "normalized_score": scores,
+        "q_value": [float(i) for i in range(len(scores))],
+    }
+
+
+def test_running_cells_come_from_their_latest_checkpoint(tmp_path: Any) -> None:
+    grid = [("cheetah", "moorl", 0), ("cheetah", "symmetric", 0), ("cheetah", "moorl", 1)]
+    finished = [_cell("symmetric", 0, [1.0] * 30)]
+    history = {"timesteps": [10_000.0, 20_000.0], "normalized_score": [5.0, 7.0], "mean_reward": [0.0, 0.0]}
+    folder = tmp_path / "cheetah__moorl__s0"
+    write_checkpoint(str(folder), 20_000, lambda path: None, {"history": history, "q_value": [3.0, 4.0]})
+    # a finished cell is never read from a checkpoint left beside it
+    write_checkpoint(
+        str(tmp_path / "cheetah__symmetric__s0"), 10_000, lambda path: None, {"history": history, "q_value": [1.0]}
+    )
+
+    cells = paper_budget.running_cells(grid, finished, lambda task, method, seed: str(tmp_path / f"{task}__{method}__s{seed}"))
+    assert cells == [
+        {
+            "task": "cheetah",
+            "method": "moorl",
+            "seed": 0,
+            "timesteps": [10_000, 20_000],
+            "normalized_score": [5.0, 7.0],
+            "q_value": [3.0, 4.0],
+            "running": True,
+            "num_timesteps": 20_000,
+        }
+    ]
+    json.dumps(cells)  # plain values, as a results file's
+
+
+def test_section_pairs_by_seed_at_the_steps_both_runs_reached() -> None:
+    cells = [
+        _cell("moorl", 0, [10.0 + i for i in range(30)]),
+        _cell("symmetric", 0, [12.0 + i for i in range(30)]),
+        _cell("moorl", 1, [20.0 + i for i in range(30)]),
+        _cell("symmetric", 1, [16.0 + i for i in range(30)]),
+        # seed 2: MOORL still running at 120K, symmetric at 250K
+        {**_cell("moorl", 2, [0.0] * 12), "running": True, "num_timesteps": 120_000},
+        {**_cell("symmetric", 2, [0.0] * 25), "running": True, "num_timesteps": 250_000},
+    ]
+    lines = paper_budget.section_lines("Budget", ["cheetah"], ("moorl", "symmetric"), [0, 1, 2], cells, 300_000)
+    text = "\n".join(lines)
+    assert "4 of 6 cells finished (a partial result: running cells are read from their latest checkpoint)." in text
+    assert "| cheetah | MOORL (K = 4) | 2 | 120000 of 300000 | running (checkpoint at 120000) |" in text
+    (row,) = [line for line in lines if line.startswith("| cheetah | ") and "(n = " in line]
+    at_30k, at_100k, at_200k, at_300k = row.split(" | ")[1:]
+    # 30K and 100K: three pairs (seed 2's runs reached both); the differences are -2, +4 and 0: mean 2/3, SE 1.76
+    assert at_30k == at_100k == "+0.7 ± 1.8 (n = 3)"
+    # 200K: MOORL's seed 2 has not reached it; 300K: the two finished pairs (-2 and +4: 1 ± 3)
+    assert at_200k == "+1.0 ± 3.0 (n = 2)" and at_300k == "+1.0 ± 3.0 (n = 2) |"
+    # per run: 3 runs, 1 of them running; the first evaluation averages all three
+    per_run = next(line for line in lines if line.startswith("| cheetah | MOORL (K = 4) | 3 (1) |"))
+    assert per_run.split(" | ")[3] == "10.0 ± 5.8"
+
+
+def test_section_without_cells() -> None:
+    lines = paper_budget.section_lines("Budget", ["cheetah"], ("moorl", "symmetric"), [0, 1, 2], [], 300_000)
+    assert "0 of 6 cells finished" in "\n".join(lines) and lines[-1] == "| cheetah | — | — | — | — |"
+
+
+def test_figure_with_running_and_shorter_runs(tmp_path: Any) -> None:
+    cells = [_cell("moorl", 0, [10.0] * 30), {**_cell("symmetric", 0, [12.0] * 5), "running": True, "num_timesteps": 50_000}]
+    shorter = {"cheetah": ("cheetah-100k", [_cell("moorl", 0, [5.0] * 10, task="cheetah-100k")])}
+    name = paper_budget.plot(["cheetah", "random"], ("moorl", "symmetric"), [0], cells, 300_000, str(tmp_path), shorter)
+    assert (tmp_path / name).stat().st_size > 0
