@@ -14,7 +14,7 @@
 #   REPLAY_STEPS most training steps of a medium-replay dataset (default 1000000; training stops at the medium
 #                level, D4RL's hopper / halfcheetah / walker2d medium-replay hold 402K / 202K / 302K transitions)
 #   REPLAY_CHECKPOINTS  folder of the medium-replay training runs' checkpoints (default medium-replay-checkpoints):
-#                each run saves itself about every 50K steps and resumes there when the script runs again
+#                each run (SB3's SAC) saves itself about every 50K steps and resumes there when the script runs again
 #   MAZE_STEPS   transitions per PointMaze dataset (default 100000)
 #   SMALL_STEPS  transitions of the Pendulum / MountainCar datasets (default 20000)
 #   SEED         collection seed (default 0)
@@ -32,7 +32,8 @@
 # Runtime on one CPU core (torch with 1 thread): about 4 min in all with STEPS=MAZE_STEPS=10000 and
 # SMALL_STEPS=2000 (measured, without medium-replay); at the defaults, 515 s for the 16 datasets of
 # `benchmarks/learning.py datasets` (measured: benchmarks/results/datasets.md), plus medium-replay: a training
-# run per environment (MOORL, meta_update=False) until it reaches the medium level, measured at 74 min for
+# run per environment (SB3's SAC at its defaults, issue #37) until it reaches the medium level, about 1 to 2 hours
+# each (estimated; D4RL's buffers hold 402K / 202K / 302K transitions). The old MOORL-based recipe took 74 min for
 # Hopper, 29 min for HalfCheetah and 99 min for Walker2d (docs/datasets.md; each dataset's time is printed and
 # stored in its metadata).
 set -euo pipefail
@@ -143,9 +144,10 @@ for env in Hopper HalfCheetah Walker2d; do
         combine "local/$name/medium-expert-v0" "local/$name/medium-v0" "local/$name/expert-v0"
     fi
     if level_wanted medium-replay; then
-        # As D4RL: the replay buffer of an agent (MOORL with meta_update=False: online SAC) trained until it reaches
-        # the medium level (1/3) of the teacher's reference scores. Hours on a CPU: checkpointed, so an interrupted
-        # build goes on where it stopped
+        # As D4RL: the replay buffer of SB3's SAC at its defaults (one gradient step per environment step, issue #37)
+        # trained until it reaches the medium level (1/3) of the teacher's reference scores. Hours on a CPU:
+        # checkpointed, so an interrupted build goes on where it stopped (a checkpoint of the old MOORL-based recipe
+        # is refused: remove its folder)
         collect "local/$name/medium-replay-v0" "${common[@]}" --steps "$REPLAY_STEPS" --quality medium-replay \
             --checkpoint-dir "$REPLAY_CHECKPOINTS/$name"
     fi

@@ -25,7 +25,6 @@ import gymnasium as gym
 from sb3_moorl.datasets.calibration import DEFAULT_CALIBRATION_TOLERANCE, DEFAULT_CALIBRATION_TRIES, NOISE_TYPES
 from sb3_moorl.datasets.collect import QUALITIES, collect_dataset
 from sb3_moorl.datasets.from_replay_buffer import DONES_AS, dataset_from_replay_buffer
-from sb3_moorl.datasets.replay import DEFAULT_TRAIN_KWARGS
 from sb3_moorl.datasets.scoring import REF_SEED
 from sb3_moorl.datasets.summary import summarize_dataset
 from sb3_moorl.datasets.writer import DatasetExistsError, combine_datasets
@@ -114,8 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--train-kwargs",
         type=_json_dict,
         default=None,
-        help="JSON arguments of MOORL(meta_update=False), the agent trained, on top of "
-        f"{json.dumps(DEFAULT_TRAIN_KWARGS)} and MOORL's defaults",
+        help="JSON arguments of stable-baselines3's SAC, the agent trained, on top of SAC's own defaults (one gradient "
+        "step per environment step, batch 256, lr 3e-4, learning_starts 100, 2 x 256 networks), e.g. "
+        "'{\"learning_starts\": 10000}'",
     )
     replay.add_argument("--eval-freq", type=int, default=5000, help="evaluate the agent every N steps (default: 5000)")
     replay.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: 5)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -122,9 +123,10 @@ def collect_dataset(
       ``target_fraction`` of the expert's (D4RL medium: about 1/3), and a ``CalibrationError`` says so when no
       noise setting reaches it (see ``sb3_moorl.datasets.calibration``)
     - ``medium-expert``: ``n_steps // 2`` medium transitions followed by expert ones, in one dataset
-    - ``medium-replay``: every transition of ``MOORL(meta_update=False)`` trained online, without a dataset, until
-      its normalised score reaches ``target_fraction`` (``n_steps`` is the most training steps; ``policy``, if
-      given, only provides ``ref_max_score``); a ``TargetNotReachedError`` when it does not reach it
+    - ``medium-replay``: every transition of SB3's ``SAC`` (at its defaults: one gradient step per environment
+      step) trained online until its normalised score reaches ``target_fraction`` (``n_steps`` is the most training
+      steps; ``policy``, if given, only provides ``ref_max_score``); a ``TargetNotReachedError`` when it does not
+      reach it
 
     :param env_id: Gymnasium environment id
     :param policy: ``"random"``, ``"maze"`` (scripted PointMaze controller), a path to an SB3 ``.zip``,
@@ -147,8 +149,8 @@ def collect_dataset(
     :param calibration_tolerance: Without two settings that bracket the target, the closest one still reaches it
         when it scores within this many normalised points of it
     :param expert_noise_sigma: Gaussian action noise of the expert data (default: none)
-    :param train_kwargs: ``medium-replay``: arguments of ``MOORL``, on top of
-        ``sb3_moorl.datasets.replay.DEFAULT_TRAIN_KWARGS``
+    :param train_kwargs: ``medium-replay``: arguments of SB3's ``SAC``, on top of its defaults (and of
+        ``sb3_moorl.datasets.replay.DEFAULT_TRAIN_KWARGS``, empty)
     :param eval_freq: ``medium-replay``: evaluate the agent every this many steps
     :param eval_episodes: ``medium-replay``: episodes per evaluation
     :param checkpoint_dir: ``medium-replay``: folder of the training run's checkpoints, which a new call with the
@@ -442,10 +444,10 @@ def _replay_episodes(
     verbose: int,
     log: Log,
 ) -> list[dict[str, Any]]:
-    """Every transition of MOORL(meta_update=False) trained to the target (``TargetNotReachedError`` if missed)."""
+    """Every transition of SB3's SAC trained to the target (``TargetNotReachedError`` if missed)."""
     target = target_return(ref_min_score, ref_max_score, target_fraction)
     log(
-        f"Training MOORL(meta_update=False) online for at most {max_steps} steps, until its normalised score reaches "
+        f"Training SAC online for at most {max_steps} steps, until its normalised score reaches "
         f"{100 * target_fraction:.1f} (mean return {target:.1f}; evaluated every {eval_freq} steps)"
     )
     eval_env = make_env(info["env_id"], env_kwargs)
@@ -458,7 +460,7 @@ def _replay_episodes(
     if not run.reached:
         best = run.best()
         raise TargetNotReachedError(
-            f"MOORL(meta_update=False) did not reach the target normalised score {run.target_score:.1f} "
+            f"SAC did not reach the target normalised score {run.target_score:.1f} "
             f"(mean return {target:.2f}) in {max_steps} steps: its best evaluation scored {best['normalized_score']:.1f} "
             f"(mean return {best['mean_return']:.2f}) at step {int(best['timesteps'])}. Nothing was written. Train longer "
             "with --steps (n_steps=), lower the target with --target-fraction (target_fraction=), or change the "
@@ -468,10 +470,9 @@ def _replay_episodes(
     n_steps = sum(len(episode["rewards"]) for episode in run.episodes)
     info.update(n_steps=n_steps, max_steps=max_steps)
     info["training"] = {
-        "algorithm": "MOORL",
-        "meta_update": False,
-        "offline_dataset": None,
+        "algorithm": "SAC",  # SB3's (before issue #37: MOORL with meta_update=False)
         "train_kwargs": run.train_kwargs,
+        "hyperparameters": run.hyperparameters,
         "eval_freq": eval_freq,
         "eval_episodes": eval_episodes,
         "eval_seed": seed,  # train_to_score evaluates with the training seed
@@ -513,7 +514,7 @@ def _algorithm_name(quality: str, info: dict[str, Any]) -> str:
     if quality == "random":
         return "uniform random"
     if quality == "medium-replay":
-        return "MOORL (meta_update=False: online SAC), replay buffer"
+        return "SAC (stable-baselines3), replay buffer"
     noise = f"sigma={info.get('noise_sigma', 0):g}, eps={info.get('random_prob', 0):g}"
     if quality == "medium":
         return f"{teacher} + noise ({noise})"
@@ -521,6 +522,16 @@ def _algorithm_name(quality: str, info: dict[str, Any]) -> str:
         sigma = info.get("expert_noise_sigma", 0.0)
         return f"{teacher}" + (f" + noise (sigma={sigma:g})" if sigma else " (deterministic)" if info["deterministic"] else "")
     return f"{teacher} + noise ({noise}) / {teacher}"
+
+
+def _sac_recipe(info: dict[str, Any]) -> str:
+    """How the medium-replay agent trained, for the description: its defaults, or the arguments changed."""
+    training = info.get("training", {})
+    hyperparameters = training.get("hyperparameters", {})
+    frequency, unit = hyperparameters.get("train_freq", [1, "step"])
+    steps = f"gradient_steps {hyperparameters.get('gradient_steps', 1)} every {frequency} {unit}(s)"
+    changed = {key: value for key, value in training.get("train_kwargs", {}).items() if key != "policy"}
+    return f"({'its defaults' if not changed else 'train_kwargs ' + json.dumps(changed)}; {steps})"
 
 
 def _description(
@@ -536,8 +547,8 @@ def _description(
         "medium": f"Teacher {info['policy']} with {noise}.",
         "expert": f"Teacher {info['policy']}, expert_noise_sigma {info.get('expert_noise_sigma', 0):g}.",
         "medium-expert": f"First half: teacher {info['policy']} with {noise}; second half: the teacher alone.",
-        "medium-replay": "Every transition, in order (random warm-up included), of MOORL(meta_update=False, no offline "
-        "dataset: online SAC) trained until its deterministic policy's normalised score reached "
+        "medium-replay": "Every transition, in order (random warm-up included), of stable-baselines3's SAC "
+        f"{_sac_recipe(info)} trained online until its deterministic policy's normalised score reached "
         f"{target.get('normalized_score', 0):.1f}.",
     }[quality]
     text = f"D4RL-style {quality} dataset on {env_id}, {info['n_steps']} steps, seed {info['seed']}. {text}"

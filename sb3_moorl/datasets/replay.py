@@ -1,10 +1,13 @@
 """
 medium-replay data (D4RL's fifth quality): the replay buffer of an agent trained until it reaches the medium level.
 
-The agent is the project's own class in its SAC setting: ``MOORL(..., offline_dataset=None, meta_update=False)``,
-the benchmarks' ``sac`` method. Every ``eval_freq`` steps its deterministic policy is evaluated; training stops at
-the first evaluation whose normalised score reaches the target (D4RL medium: 1/3 of the expert's). A wrapper
-around the training environment records every transition the agent made, in order, random warm-up steps included.
+The agent is SB3's own ``SAC`` at its defaults (issue #37), as D4RL's medium-replay came from SAC with the same
+hyperparameters: one gradient step per environment step, batch 256, learning rate 3e-4, 2 x 256 networks, automatic
+entropy coefficient. (Before issue #37 it was this project's ``MOORL(meta_update=False)``, whose 4 gradient steps per
+environment step reached the medium level after 45K to 120K steps, where D4RL's buffers hold 202K to 402K.)
+Every ``eval_freq`` steps its deterministic policy is evaluated; training stops at the first evaluation whose
+normalised score reaches the target (D4RL medium: 1/3 of the expert's). A wrapper around the training environment
+records every transition the agent made, in order, random warm-up steps included.
 
 Such a run takes hours on a CPU (D4RL's agents took 202K to 402K steps), so with a checkpoint folder it saves itself
 at the first episode boundary after every ``checkpoint_freq`` steps (the model, its replay buffer, the recorded
@@ -13,30 +16,36 @@ episodes and the evaluations) and resumes from there when started again with the
 
 from __future__ import annotations
 
+import copy
+import inspect
 import json
 import os
 import pickle
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import stable_baselines3
+from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.save_util import save_to_pkl
+from stable_baselines3.common.type_aliases import TrainFreq
 
-from sb3_moorl.checkpoints import read_checkpoint, write_checkpoint
+from sb3_moorl.checkpoints import CompactReplayBuffer, read_checkpoint, write_checkpoint
 from sb3_moorl.datasets.rollouts import EpisodeBuilder, evaluate_teacher
 from sb3_moorl.datasets.scoring import normalized_score
 from sb3_moorl.datasets.teachers import CallableTeacher
 
-if TYPE_CHECKING:
-    from sb3_moorl import MOORL
-
-# MOORL's arguments for medium-replay, on top of its defaults (K = 4 SAC steps per environment step, batch 256,
-# lr 3e-4, 2 x 256 networks, as the benchmarks' `sac` method): zoo_hyperparams/moorl.yml's uniform random actions
-# for the first 10K steps (RL Zoo's SAC MuJoCo value; the benchmarks' cells start learning after 100)
-DEFAULT_TRAIN_KWARGS: dict[str, Any] = {"learning_starts": 10_000}
+# SAC's arguments for medium-replay, on top of SB3's defaults: none. "SAC at its defaults" is SB3's (lr 3e-4,
+# batch 256, buffer 1M, learning_starts 100, tau 0.005, gamma 0.99, train_freq 1, gradient_steps 1, ent_coef "auto",
+# MlpPolicy 2 x 256), the hyperparameters of the SAC that made D4RL's medium-replay; `--train-kwargs` changes them
+DEFAULT_TRAIN_KWARGS: dict[str, Any] = {}
+# The learner's name in a checkpoint's settings: checkpoints without it are of the MOORL-based recipe (before #37)
+ALGORITHM = "SAC"
+# Arguments of SAC that medium-replay sets itself
+FIXED_TRAIN_KWARGS = ("env", "seed", "_init_setup_model")
 
 
 class TargetNotReachedError(ValueError):
@@ -183,13 +192,14 @@ class ReplayRun:
     :param evaluations: Its evaluations: ``timesteps``, ``mean_return``, ``normalized_score``
     :param target_score: The normalised score (x100) it trained to
     :param reached: Whether an evaluation reached it (training stopped there)
-    :param train_kwargs: The arguments of ``MOORL`` (on top of its defaults), as stored in the metadata
+    :param train_kwargs: The arguments of ``SAC`` (on top of SB3's defaults), as stored in the metadata
     :param wall_time_s: Seconds of training, every part of a resumed run included (unrounded: the metadata rounds)
     :param resumed_at: The steps at which the run resumed from a checkpoint
     :param earlier_parts_s: Seconds of training before the last resumption (in other processes)
+    :param hyperparameters: SAC's hyperparameters as the model holds them, defaults included (``sac_hyperparameters``)
     """
 
-    model: MOORL
+    model: SAC
     episodes: list[dict[str, Any]]
     evaluations: list[dict[str, float]]
     target_score: float
@@ -198,6 +208,7 @@ class ReplayRun:
     wall_time_s: float = 0.0
     resumed_at: list[int] = field(default_factory=list)
     earlier_parts_s: float = 0.0
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
 
     def best(self) -> dict[str, float]:
         """:return: The best evaluation"""
@@ -239,12 +250,14 @@ class SaveAtEpisodeEnd(BaseCallback):
     def _on_rollout_start(self) -> None:
         if self.num_timesteps < self.next_at or self.recorder.episode_length > 0:
             return
-        model = self.model
-        assert isinstance(model, OffPolicyAlgorithm)
+        model, buffer = self.model, getattr(self.model, "replay_buffer", None)
+        assert isinstance(model, SAC) and buffer is not None
 
         def save(path: str) -> None:
             model.save(os.path.join(path, "model.zip"))
-            model.save_replay_buffer(os.path.join(path, "replay_buffer.pkl"))
+            # Its filled rows only: SAC's own save_replay_buffer pickles the whole preallocated buffer (1M rows by
+            # default); SAC's load_replay_buffer reads this one back at full size
+            save_to_pkl(os.path.join(path, "replay_buffer.pkl"), CompactReplayBuffer(buffer))
             with open(os.path.join(path, "episodes.pkl"), "wb") as file:
                 pickle.dump(self.recorder.finished, file)
 
@@ -256,6 +269,32 @@ class SaveAtEpisodeEnd(BaseCallback):
             {**self.state, "wall_time_s": wall_time_s, "evaluations": self.stop.evaluations},
         )
         self.next_at = (self.num_timesteps // self.checkpoint_freq + 1) * self.checkpoint_freq
+
+
+def sac_hyperparameters(model: SAC) -> dict[str, Any]:
+    """
+    SAC's hyperparameters as a model holds them, SB3's defaults included: what "SAC at its defaults" meant for a run.
+
+    :param model: The SAC model
+    :return: JSON-serialisable values (a learning-rate schedule as its text), and the SB3 version
+    """
+    learning_rate, train_freq = model.learning_rate, model.train_freq
+    assert isinstance(train_freq, TrainFreq)  # SB3 converts the argument at construction
+    return {
+        "learning_rate": learning_rate if isinstance(learning_rate, (int, float)) else str(learning_rate),
+        "buffer_size": model.buffer_size,
+        "learning_starts": model.learning_starts,
+        "batch_size": model.batch_size,
+        "tau": model.tau,
+        "gamma": model.gamma,
+        "train_freq": [train_freq.frequency, train_freq.unit.value],
+        "gradient_steps": model.gradient_steps,
+        "ent_coef": model.ent_coef if isinstance(model.ent_coef, str) else float(model.ent_coef),
+        "target_update_interval": model.target_update_interval,
+        "target_entropy": float(model.target_entropy),
+        "net_arch": json.loads(json.dumps(model.policy.net_arch, default=str)),
+        "stable_baselines3": stable_baselines3.__version__,
+    }
 
 
 def train_to_score(
@@ -277,8 +316,8 @@ def train_to_score(
     verbose: int = 0,
 ) -> ReplayRun:
     """
-    Train ``MOORL(meta_update=False)`` online, without a dataset, until an evaluation reaches the target score or
-    ``max_steps`` are spent, and record every transition of the training.
+    Train SB3's ``SAC`` online (at its defaults: one gradient step per environment step) until an evaluation reaches
+    the target score or ``max_steps`` are spent, and record every transition of the training.
 
     :param env: The training environment (wrapped here in a ``TransitionRecorder``)
     :param eval_env: The evaluation environment
@@ -289,9 +328,8 @@ def train_to_score(
     :param seed: Seed of the agent and its environment
     :param eval_freq: Evaluate every this many steps
     :param eval_episodes: Episodes per evaluation
-    :param train_kwargs: Arguments of ``MOORL``, on top of ``DEFAULT_TRAIN_KWARGS`` (``policy`` picks the policy,
-        default ``MlpPolicy``, ``MultiInputPolicy`` for Dict observations). ``offline_dataset`` and
-        ``meta_update`` are fixed
+    :param train_kwargs: Arguments of ``SAC``, on top of ``DEFAULT_TRAIN_KWARGS`` and SB3's defaults (``policy`` picks
+        the policy, default ``MlpPolicy``, ``MultiInputPolicy`` for Dict observations). ``env`` and ``seed`` are fixed
     :param checkpoint_dir: Folder of the run's checkpoints: saved at the first episode end after every
         ``checkpoint_freq`` steps, and resumed from when it holds one of a run with the same settings (a larger
         ``max_steps`` may continue a run that missed its target). None: no checkpoints
@@ -301,12 +339,17 @@ def train_to_score(
     :param verbose: 1: print each evaluation
     :return: The run: model, episodes, evaluations, whether the target was reached
     """
-    from sb3_moorl import MOORL
-
     kwargs = {**DEFAULT_TRAIN_KWARGS, **(train_kwargs or {})}
-    fixed = {"offline_dataset", "meta_update", "env", "seed"} & set(kwargs)
+    fixed = set(FIXED_TRAIN_KWARGS) & set(kwargs)
     if fixed:
-        raise ValueError(f"train_kwargs must not set {sorted(fixed)}: medium-replay trains MOORL(meta_update=False) online")
+        raise ValueError(f"train_kwargs must not set {sorted(fixed)}: medium-replay sets the environment and seed of SAC")
+    accepted = set(inspect.signature(SAC.__init__).parameters) - {"self"}
+    unknown = sorted(set(kwargs) - accepted)
+    if unknown:
+        raise ValueError(
+            f"train_kwargs {unknown} are not arguments of SB3's SAC, which medium-replay trains (issue #37: no longer "
+            "MOORL, so MOORL's own arguments such as meta_update or inner_steps do not apply)"
+        )
     if max_steps < 1 or eval_freq < 1 or eval_episodes < 1:
         raise ValueError(
             f"max_steps, eval_freq and eval_episodes must be positive, got {max_steps}, {eval_freq}, {eval_episodes}"
@@ -320,22 +363,32 @@ def train_to_score(
     stored = json.loads(json.dumps({"policy": policy, **kwargs}, default=str))
     env_id = env.spec.id if env.spec is not None else None
     settings = {
-        "env_id": env_id, "seed": seed, "target_score": stop.target_score, "ref_min_score": ref_min_score,
-        "ref_max_score": ref_max_score, "eval_freq": eval_freq, "eval_episodes": eval_episodes, "train_kwargs": stored,
+        "algorithm": ALGORITHM, "env_id": env_id, "seed": seed, "target_score": stop.target_score,
+        "ref_min_score": ref_min_score, "ref_max_score": ref_max_score, "eval_freq": eval_freq,
+        "eval_episodes": eval_episodes, "train_kwargs": stored,
     }  # fmt: skip
     checkpoint = read_checkpoint(checkpoint_dir) if checkpoint_dir else None
     earlier_parts_s, resumed_at = 0.0, []
     if checkpoint is None:
-        model = MOORL(policy, recorder, offline_dataset=None, meta_update=False, seed=seed, **kwargs)
+        model = SAC(policy, recorder, seed=seed, **copy.deepcopy(kwargs))  # SB3 adds to the policy_kwargs it is given
     else:
-        if checkpoint["settings"] != settings:
-            changed = sorted(key for key in settings if checkpoint["settings"].get(key) != settings[key])
+        found = checkpoint.get("settings", {})
+        if found.get("algorithm") != ALGORITHM:
+            raise ValueError(
+                f"The checkpoint in {checkpoint_dir} is of a medium-replay run of the old recipe, "
+                f"{found.get('algorithm', 'MOORL(meta_update=False)')} (before issue #37): medium-replay now trains SB3's "
+                f"SAC, which cannot go on from it. Remove the folder {checkpoint_dir} (or give another checkpoint folder) "
+                "to start the SAC run from step 0."
+            )
+        if found != settings:
+            changed = sorted(key for key in settings if found.get(key) != settings[key])
             raise ValueError(
                 f"The checkpoint in {checkpoint_dir} is of a medium-replay run with other settings ({', '.join(changed)} "
                 "differ): resume it with its own settings, or remove the folder (or give another checkpoint folder) "
                 "to start a new run."
             )
-        model = MOORL.load(os.path.join(checkpoint["path"], "model.zip"), env=recorder)
+        # SAC.load seeds the random generators again from the run's seed; the environment starts a new episode
+        model = SAC.load(os.path.join(checkpoint["path"], "model.zip"), env=recorder)
         model.load_replay_buffer(os.path.join(checkpoint["path"], "replay_buffer.pkl"))
         with open(os.path.join(checkpoint["path"], "episodes.pkl"), "rb") as file:
             recorder.restore(pickle.load(file))
@@ -369,4 +422,5 @@ def train_to_score(
         wall_time_s,
         resumed_at,
         earlier_parts_s,
+        sac_hyperparameters(model),
     )
