@@ -47,6 +47,18 @@ def _float_list(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from e
 
 
+def _add_output_arguments(group: argparse._ArgumentGroup, progress: bool) -> None:
+    """The options of a command that writes a dataset (``collect``, ``from-replay-buffer``)."""
+    group.add_argument("--overwrite", action="store_true", help="replace an existing dataset with the same id")
+    group.add_argument("--no-jpeg", action="store_true", help="store image observations raw (no JPEG encoding)")
+    group.add_argument("--author", default=None)
+    group.add_argument("--code-permalink", default=None)
+    group.add_argument("--description", default=None, help="text prepended to the generated description")
+    if progress:
+        group.add_argument("--no-progress", action="store_true", help="no progress bar")
+    group.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """:return: The argument parser of ``python -m sb3_moorl.datasets`` / ``moorl-datasets``"""
     parser = argparse.ArgumentParser(
@@ -132,14 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--ref-episodes", type=int, default=10, help="episodes to measure the expert (default: 10)")
     ref.add_argument("--ref-random-episodes", type=int, default=100, help="episodes to measure random (default: 100)")
     ref.add_argument("--ref-seed", type=int, default=REF_SEED, help=f"seed of the measurements (default: {REF_SEED})")
-    out = collect.add_argument_group("output")
-    out.add_argument("--overwrite", action="store_true", help="replace an existing dataset with the same id")
-    out.add_argument("--no-jpeg", action="store_true", help="store image observations raw (no JPEG encoding)")
-    out.add_argument("--author", default=None)
-    out.add_argument("--code-permalink", default=None)
-    out.add_argument("--description", default=None, help="text prepended to the generated description")
-    out.add_argument("--no-progress", action="store_true", help="no progress bar")
-    out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    _add_output_arguments(collect.add_argument_group("output"), progress=True)
 
     combine = commands.add_parser("combine", help="concatenate datasets (e.g. medium + expert = medium-expert)")
     combine.add_argument("sources", nargs="+", help="ids of the datasets to concatenate, in order")
@@ -182,13 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     buffer_ref.add_argument("--ref-max-score", type=float, default=None, help="expert return")
     buffer_ref.add_argument("--ref-random-episodes", type=int, default=100, help="episodes to measure random (default: 100)")
     buffer_ref.add_argument("--ref-seed", type=int, default=REF_SEED, help=f"seed of the measurement (default: {REF_SEED})")
-    buffer_out = buffer.add_argument_group("output")
-    buffer_out.add_argument("--overwrite", action="store_true", help="replace an existing dataset with the same id")
-    buffer_out.add_argument("--no-jpeg", action="store_true", help="store image observations raw (no JPEG encoding)")
-    buffer_out.add_argument("--author", default=None)
-    buffer_out.add_argument("--code-permalink", default=None)
-    buffer_out.add_argument("--description", default=None, help="text prepended to the generated description")
-    buffer_out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    _add_output_arguments(buffer.add_argument_group("output"), progress=False)
 
     info = commands.add_parser("info", help="print a dataset's summary (returns, normalised score, size)")
     info.add_argument("dataset_ids", nargs="+", help="local dataset ids")
