@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from learning_stats import final
 
 METRICS = ("IQM", "mean", "median", "optimality gap")
 CONFIDENCE = 0.95
@@ -81,7 +82,7 @@ class AggregateResult:
 
 def final_score(cell: Mapping[str, Any]) -> float:
     """A run's score in the aggregates: its final evaluation, as a fraction of the D4RL normalisation."""
-    return float(cell["normalized_score"][-1]) / 100
+    return final(cell["normalized_score"]) / 100
 
 
 def score_matrix(

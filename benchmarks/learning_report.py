@@ -1,4 +1,8 @@
-"""Table (markdown) and learning curves (PNG) of the learning benchmark, rebuilt from whatever cells are done."""
+"""
+Table (markdown) and learning curves (PNG) of the learning benchmark, rebuilt from whatever cells are done: the main
+tables, a section per study (issue #18's screening, validation and longer budgets) and the aggregates over tasks
+(``aggregates.py``). The formulas of its numbers are ``learning_stats.py``'s.
+"""
 
 import os
 from collections import Counter, defaultdict
@@ -8,6 +12,18 @@ from typing import Any
 
 import numpy as np
 from aggregates import Aggregate, compute, figures, plot, report_lines
+from learning_stats import (
+    average,
+    curves,
+    delta_se,
+    difference,
+    final,
+    first,
+    format_runs,
+    per_run,
+    series_at,
+    values_at,
+)
 
 NOT_RECORDED = "not recorded"  # a cell older than a record (versions, machine)
 LAST_EVALUATIONS = 10  # the steadiness table's window: 55K-100K of a 100K run evaluated every 5K (issue #18)
@@ -83,31 +99,6 @@ _PALETTE = [f"C{i}" for i in range(10)] + [
 COLORS = dict(zip(LABELS, _PALETTE, strict=True))
 
 
-def _mean_se(values: Sequence[float]) -> tuple[float, float]:
-    array = np.asarray(values, dtype=float)
-    se = float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else float("nan")
-    return float(array.mean()), se
-
-
-def _format(values: Sequence[float], seeds: int) -> str:
-    if not values:
-        return "missing"
-    if len(values) == 1:
-        return f"{values[0]:.1f} (1/{seeds} seeds)"
-    mean, se = _mean_se(values)
-    missing = "" if len(values) >= seeds else f" ({len(values)}/{seeds} seeds)"
-    return f"{mean:.1f} ± {se:.1f}{missing}"
-
-
-def _curves(cells: list[dict[str, Any]], key: str = "normalized_score") -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    length = min(len(cell[key]) for cell in cells)
-    steps = np.asarray(cells[0]["timesteps"][:length])
-    values = np.asarray([cell[key][:length] for cell in cells], dtype=float)
-    mean = values.mean(axis=0)
-    se = values.std(axis=0, ddof=1) / np.sqrt(len(cells)) if len(cells) > 1 else np.zeros_like(mean)
-    return steps, mean, se, len(cells)
-
-
 def write_report(
     cells: list[dict[str, Any]],
     tasks: dict[str, Any],
@@ -142,15 +133,13 @@ def write_report(
         by_key[(cell["task"], cell["method"])].append(cell)
     n_seeds = len(seeds)
 
-    def final(task: str, method: str) -> list[float]:
-        return [cell["normalized_score"][-1] for cell in by_key.get((task, method), []) if cell["normalized_score"]]
+    def finals(task: str, method: str) -> list[float]:
+        return per_run(by_key.get((task, method), []), final)
 
-    def average(task: str, method: str) -> list[float]:
-        return [
-            float(np.mean(cell["normalized_score"])) for cell in by_key.get((task, method), []) if cell["normalized_score"]
-        ]
+    def averages(task: str, method: str) -> list[float]:
+        return per_run(by_key.get((task, method), []), average)
 
-    comparisons = [(first, second, title) for first, second, title in COMPARISONS if {first, second} <= set(main_methods)]
+    comparisons = [(ours, theirs, title) for ours, theirs, title in COMPARISONS if {ours, theirs} <= set(main_methods)]
     comparison_titles = "".join(f" {title} |" for _, _, title in comparisons)
     comparison_rule = " --- |" * len(comparisons)
     lines = [
@@ -171,12 +160,12 @@ def write_report(
     ]
 
     def score_row(first_cells: str, task_name: str, scores: Any) -> str:
-        row = [_format(scores(task_name, m), n_seeds) for m in main_methods]
-        differences = [_difference(scores(task_name, first), scores(task_name, second)) for first, second, _ in comparisons]
+        row = [format_runs(scores(task_name, m), n_seeds) for m in main_methods]
+        differences = [difference(scores(task_name, ours), scores(task_name, theirs)) for ours, theirs, _ in comparisons]
         return f"| {first_cells} | " + " | ".join(row + differences) + " |"
 
     for task_name, task in tasks.items():
-        lines.append(score_row(f"{task_name} | {task.timesteps}", task_name, final))
+        lines.append(score_row(f"{task_name} | {task.timesteps}", task_name, finals))
     lines += [
         "",
         "## Average score over all evaluations (area under the learning curve)",
@@ -185,7 +174,7 @@ def write_report(
         "| --- | " + " | ".join("---" for _ in main_methods) + " |" + comparison_rule,
     ]
     for task_name in tasks:
-        lines.append(score_row(task_name, task_name, average))
+        lines.append(score_row(task_name, task_name, averages))
     lines += [
         "",
         f"## Inner-step ablation ({ablation_task})",
@@ -195,8 +184,8 @@ def write_report(
     ]
     for method in ablation_methods:
         final_score, average_score = (
-            _format(final(ablation_task, method), n_seeds),
-            _format(average(ablation_task, method), n_seeds),
+            format_runs(finals(ablation_task, method), n_seeds),
+            format_runs(averages(ablation_task, method), n_seeds),
         )
         lines.append(f"| {LABELS[method]} | {final_score} | {average_score} |")
     lines += [
@@ -211,13 +200,8 @@ def write_report(
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for (task_name, method), group in sorted(by_key.items()):
-        first = [cell["normalized_score"][0] for cell in group if cell["normalized_score"]]
-        final_q = [cell["q_value"][-1] for cell in group if cell["q_value"]]
-        lines.append(
-            f"| {task_name} | {LABELS.get(method, method)} | {len(group)} | {_format(first, n_seeds)} "
-            f"| {_format(final(task_name, method), n_seeds)} | {_format(average(task_name, method), n_seeds)} "
-            f"| {_format(final_q, n_seeds) if final_q else 'n/a'} |"
-        )
+        row = [task_name, LABELS.get(method, method), str(len(group)), *_run_columns(group, n_seeds)]
+        lines.append("| " + " | ".join(row) + " |")
     for study in studies:
         lines += _study_lines(study, by_key)
     lines += extra_lines
@@ -259,7 +243,7 @@ def default_aggregates(
         if method not in study.references and method not in main_methods
     ]
     methods = (*main_methods, *dict.fromkeys(variants))
-    comparisons = [(first, second) for first, second, _ in COMPARISONS if {first, second} <= set(main_methods)]
+    comparisons = [(ours, theirs) for ours, theirs, _ in COMPARISONS if {ours, theirs} <= set(main_methods)]
     validated = [
         (variant, reference)
         for study in validations
@@ -299,6 +283,13 @@ def default_aggregates(
                 )
             )
     return aggregates
+
+
+def _run_columns(cells: Sequence[dict[str, Any]], n_seeds: int) -> list[str]:
+    """The columns of the per-(task, method) tables: first evaluation, final score, average score, final Q."""
+    final_q = per_run(cells, final, "q_value")
+    scores = [format_runs(per_run(cells, measure), n_seeds) for measure in (first, final, average)]
+    return [*scores, format_runs(final_q, n_seeds) if final_q else "n/a"]
 
 
 def _study_cells(
@@ -344,39 +335,14 @@ def _cpus(cells: Sequence[dict[str, Any]]) -> str:
     return ", ".join(sorted({_cpu(cell) for cell in cells})) or "none"
 
 
-def _values_at(cells: Sequence[dict[str, Any]], step: int, key: str = "normalized_score") -> list[float]:
-    """Each cell's ``key`` (score or Q) at its evaluation of ``step``, for the cells that have one."""
-    return [cell[key][cell["timesteps"].index(step)] for cell in cells if step in cell["timesteps"]]
-
-
-def _delta_se(first: Sequence[float], second: Sequence[float]) -> tuple[float, float]:
-    """Difference of the means and their combined standard error (NaN with fewer than 2 values on a side)."""
-    (mean_a, se_a), (mean_b, se_b) = _mean_se(first), _mean_se(second)
-    return mean_a - mean_b, float(np.hypot(se_a, se_b))
-
-
-def _difference(first: Sequence[float], second: Sequence[float]) -> str:
-    """
-    Difference of the means ± their combined standard error, with its verdict: win / loss where it is more than two
-    combined standard errors from 0, tie otherwise (the rule of docs/moorl.md's verdicts).
-    """
-    if not first or not second:
-        return "missing"
-    delta, se = _delta_se(first, second)
-    if min(len(first), len(second)) < 2:
-        return f"{delta:+.1f} (too few seeds for an error)"
-    verdict = "win" if delta > 2 * se else "loss" if delta < -2 * se else "tie"
-    return f"{delta:+.1f} ± {se:.1f} ({verdict})"
-
-
 def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
     n_seeds = len(study.seeds)
 
     def finals(task: str, method: str, seeds: Sequence[int] | None = None) -> list[float]:
-        return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, task, method, seeds)]
+        return per_run(_study_cells(study, by_key, task, method, seeds), final)
 
     def averages(task: str, method: str, seeds: Sequence[int] | None = None) -> list[float]:
-        return [float(np.mean(cell["normalized_score"])) for cell in _study_cells(study, by_key, task, method, seeds)]
+        return per_run(_study_cells(study, by_key, task, method, seeds), average)
 
     titles = "".join(f" Δ final vs {LABELS[r]} | Δ average vs {LABELS[r]} |" for r in study.references)
     lines = [
@@ -392,25 +358,15 @@ def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]
     for task in study.tasks:
         for method in study.methods:
             group = _study_cells(study, by_key, task, method)
-            first = [cell["normalized_score"][0] for cell in group]
-            final_q = [cell["q_value"][-1] for cell in group if cell["q_value"]]
-            row = [
-                task,
-                LABELS.get(method, method),
-                f"{len(group)}/{n_seeds}",
-                _format(first, n_seeds),
-                _format(finals(task, method), n_seeds),
-                _format(averages(task, method), n_seeds),
-                _format(final_q, n_seeds) if final_q else "n/a",
-            ]
+            row = [task, LABELS.get(method, method), f"{len(group)}/{n_seeds}", *_run_columns(group, n_seeds)]
             for reference in study.references:
                 if method == reference:
                     row += ["—", "—"]
                 else:
                     paired = _common_seeds(study, by_key, task, method, reference)
                     row += [
-                        _difference(finals(task, method, paired), finals(task, reference, paired)),
-                        _difference(averages(task, method, paired), averages(task, reference, paired)),
+                        difference(finals(task, method, paired), finals(task, reference, paired)),
+                        difference(averages(task, method, paired), averages(task, reference, paired)),
                     ]
             lines.append("| " + " | ".join(row) + " |")
     if study.based_on:
@@ -430,16 +386,13 @@ def _study_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, Any]
             base_paired = _common_seeds(study, by_key, base, method, reference)
 
             def at_30k(name: str, task: str = task, paired: Sequence[int] = paired) -> list[float]:
-                return _values_at(_study_cells(study, by_key, task, name, paired), 30_000)
-
-            def base_finals(name: str, base: str = base, paired: Sequence[int] = base_paired) -> list[float]:
-                return [cell["normalized_score"][-1] for cell in _study_cells(study, by_key, base, name, paired)]
+                return values_at(_study_cells(study, by_key, task, name, paired), 30_000)
 
             row = [
-                _difference(base_finals(method), base_finals(reference)),
-                _difference(at_30k(method), at_30k(reference)),
-                _difference(finals(task, method, paired), finals(task, reference, paired)),
-                _difference(averages(task, method, paired), averages(task, reference, paired)),
+                difference(finals(base, method, base_paired), finals(base, reference, base_paired)),
+                difference(at_30k(method), at_30k(reference)),
+                difference(finals(task, method, paired), finals(task, reference, paired)),
+                difference(averages(task, method, paired), averages(task, reference, paired)),
             ]
             lines.append(f"| {task} | " + " | ".join(row) + " |")
         lines += _steadiness_lines(study, by_key, method, reference)
@@ -469,36 +422,35 @@ def _steadiness_lines(
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
 
-    def tails(task: str, name: str, seeds: Sequence[int] | None = None) -> list[list[float]]:
-        return [cell["normalized_score"][-LAST_EVALUATIONS:] for cell in _study_cells(study, by_key, task, name, seeds)]
+    def of_last(cells: Sequence[dict[str, Any]], measure: Any) -> list[float]:
+        return per_run(cells, measure, last=LAST_EVALUATIONS)
 
     for task in study.tasks:
         for name in (method, reference):
             group = _study_cells(study, by_key, task, name)
-            q_30k, score_30k = _values_at(group, 30_000, "q_value"), _values_at(group, 30_000)
             ahead, delta_lowest, delta_mean = "—", "—", "—"
             if name == method:
                 paired = _common_seeds(study, by_key, task, method, reference)
-                our_tails, their_tails = tails(task, method, paired), tails(task, reference, paired)
-                delta_lowest = _difference([min(t) for t in our_tails], [min(t) for t in their_tails])
-                delta_mean = _difference([float(np.mean(t)) for t in our_tails], [float(np.mean(t)) for t in their_tails])
+                ours, theirs = (_study_cells(study, by_key, task, side, paired) for side in (method, reference))
+                delta_lowest = difference(of_last(ours, min), of_last(theirs, min))
+                delta_mean = difference(of_last(ours, average), of_last(theirs, average))
                 counts = []
                 for seed in paired:
-                    (ours,), (theirs,) = (_study_cells(study, by_key, task, side, [seed]) for side in (method, reference))
-                    theirs_at = dict(zip(theirs["timesteps"], theirs["normalized_score"], strict=True))
-                    steps = [step for step in ours["timesteps"] if step in theirs_at]
-                    ours_at = dict(zip(ours["timesteps"], ours["normalized_score"], strict=True))
+                    (our_run,), (their_run,) = (
+                        _study_cells(study, by_key, task, side, [seed]) for side in (method, reference)
+                    )
+                    ours_at, theirs_at = series_at(our_run), series_at(their_run)
+                    steps = [step for step in ours_at if step in theirs_at]
                     counts.append(f"{seed}: {sum(ours_at[step] > theirs_at[step] for step in steps)}/{len(steps)}")
                 ahead = ", ".join(counts) or "missing"
-            run_tails = tails(task, name)
             row = [
                 task,
                 LABELS.get(name, name),
-                _format(score_30k, n_seeds),
-                _format([min(tail) for tail in run_tails], n_seeds),
-                _format([float(np.mean(tail)) for tail in run_tails], n_seeds),
-                _format(q_30k, n_seeds),
-                _format([cell["q_value"][-1] for cell in group if cell["q_value"]], n_seeds),
+                format_runs(values_at(group, 30_000), n_seeds),
+                format_runs(of_last(group, min), n_seeds),
+                format_runs(of_last(group, average), n_seeds),
+                format_runs(values_at(group, 30_000, "q_value"), n_seeds),
+                format_runs(per_run(group, final, "q_value"), n_seeds),
                 ahead,
                 delta_lowest,
                 delta_mean,
@@ -514,10 +466,10 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
     Checked on the final score and on the average score separately, since a verdict must say which it rests on.
     """
     baseline, default = study.references
-    measures = {"final": lambda cell: cell["normalized_score"][-1], "average": lambda cell: np.mean(cell["normalized_score"])}
+    measures = {"final": final, "average": average}
 
     def scores(task: str, method: str, seeds: Sequence[int], measure: str) -> list[float]:
-        return [float(measures[measure](cell)) for cell in _study_cells(study, by_key, task, method, seeds)]
+        return per_run(_study_cells(study, by_key, task, method, seeds), measures[measure])
 
     lines = []
     for method in (method for method in study.methods if method not in study.references):
@@ -541,12 +493,12 @@ def _protocol_lines(study: Study, by_key: dict[tuple[str, str], list[dict[str, A
                 paired = [seed for seed in _common_seeds(study, by_key, task, method, reference) if seed in seeds]
                 for measure in measures:
                     ours, theirs = scores(task, method, paired, measure), scores(task, reference, paired, measure)
-                    row.append(_difference(ours, theirs))
+                    row.append(difference(ours, theirs))
                     if len(paired) < len(seeds):
                         if task not in incomplete:
                             incomplete.append(task)
                         continue
-                    delta, se = _delta_se(ours, theirs)
+                    delta, se = delta_se(ours, theirs)
                     if reference == baseline and delta < -se:
                         below[measure].append(task)
                     if reference == default:
@@ -595,7 +547,7 @@ def _panel(
         if not cells:
             ax.plot([], [], style, color=COLORS[method], label=f"{LABELS[method]} (missing)")
             continue
-        steps, mean, se, n = _curves(cells, key)
+        steps, mean, se, n = curves(cells, key)
         ax.plot(steps, mean, style, color=COLORS[method], label=f"{LABELS[method]} ({n}/{n_seeds} seeds)")
         ax.fill_between(steps, mean - se, mean + se, color=COLORS[method], alpha=0.2)
     ax.set_title(task)

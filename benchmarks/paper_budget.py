@@ -11,7 +11,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from learning_report import COLORS, LABELS, LAST_EVALUATIONS, _format
+from learning_report import COLORS, LABELS, LAST_EVALUATIONS
+from learning_stats import average, final, first, format_runs, paired_difference, per_run, series_at, value_at, values_at
 
 # Where the issue compares the two methods inside the same runs, paired by seed
 COMPARISON_STEPS = (30_000, 100_000, 200_000, 300_000)
@@ -53,21 +54,6 @@ def running_cells(grid: Sequence[tuple[str, str, int]], finished: Sequence[Cell]
             }
         )
     return cells
-
-
-def _at(cell: Cell, step: int, key: str = "normalized_score") -> float | None:
-    return dict(zip(cell["timesteps"][: len(cell[key])], cell[key], strict=True)).get(step)
-
-
-def paired_difference(pairs: Sequence[tuple[float, float]]) -> str:
-    """The mean of the per-seed differences ± their standard error (none with one pair), and how many pairs."""
-    if not pairs:
-        return "—"
-    differences = np.array([ours - theirs for ours, theirs in pairs])
-    if len(differences) == 1:
-        return f"{differences[0]:+.1f} (n = 1)"
-    se = float(differences.std(ddof=1) / np.sqrt(len(differences)))
-    return f"{differences.mean():+.1f} ± {se:.1f} (n = {len(differences)})"
 
 
 def section_lines(
@@ -126,19 +112,15 @@ def section_lines(
     for task in tasks:
         for name in methods:
             group = [cell for cell in by_key.get((task, name), []) if cell["normalized_score"]]
-            scores = [cell["normalized_score"] for cell in group]
-            tails = [run[-LAST_EVALUATIONS:] for run in scores]
             running = sum(bool(cell.get("running")) for cell in group)
             row = [
                 task,
                 LABELS[name],
                 f"{len(group)} ({running})",
-                _format([run[0] for run in scores], n_seeds),
-                _format([run[-1] for run in scores], n_seeds),
-                _format([float(np.mean(run)) for run in scores], n_seeds),
-                _format([float(np.mean(tail)) for tail in tails], n_seeds),
-                _format([min(tail) for tail in tails], n_seeds),
-                _format([cell["q_value"][-1] for cell in group if cell["q_value"]], n_seeds),
+                *(format_runs(per_run(group, measure), n_seeds) for measure in (first, final, average)),
+                format_runs(per_run(group, average, last=LAST_EVALUATIONS), n_seeds),
+                format_runs(per_run(group, min, last=LAST_EVALUATIONS), n_seeds),
+                format_runs(per_run(group, final, "q_value"), n_seeds),
             ]
             lines.append("| " + " | ".join(row) + " |")
     lines += [
@@ -154,10 +136,16 @@ def section_lines(
         theirs = {cell["seed"]: cell for cell in by_key.get((task, reference), [])}
         row = []
         for step in COMPARISON_STEPS:
-            pairs = [(_at(ours[s], step), _at(theirs[s], step)) for s in sorted(ours.keys() & theirs.keys())]
+            pairs = [(value_at(ours[s], step), value_at(theirs[s], step)) for s in sorted(ours.keys() & theirs.keys())]
             row.append(paired_difference([(a, b) for a, b in pairs if a is not None and b is not None]))
         lines.append(f"| {task} | " + " | ".join(row) + " |")
     return lines
+
+
+def _mean_by_step(cells: Sequence[Cell], key: str) -> tuple[list[int], list[float]]:
+    """The steps any of the runs reached, and at each the mean of ``key`` over the runs that reached it."""
+    steps = sorted({step for cell in cells for step in series_at(cell, key)})
+    return steps, [float(np.mean(values_at(cells, step, key))) for step in steps]
 
 
 def plot(
@@ -192,22 +180,15 @@ def plot(
                 for cell in group:
                     ax.plot(cell["timesteps"][: len(cell[key])], cell[key], color=COLORS[name], alpha=0.3, linewidth=0.8)
                 if group:
-                    steps = sorted({step for cell in group for step in cell["timesteps"][: len(cell[key])]})
-                    values = [[v for c in group if (v := _at(c, step, key)) is not None] for step in steps]
                     running = sum(bool(c.get("running")) for c in group)
                     label = f"{LABELS[name]} ({len(group)} runs" + (f", {running} running)" if running else ")")
-                    ax.plot(
-                        steps, [np.mean(v) for v in values], "o-", color=COLORS[name], linewidth=2, markersize=3, label=label
-                    )
+                    ax.plot(*_mean_by_step(group, key), "o-", color=COLORS[name], linewidth=2, markersize=3, label=label)
                 if shorter and task in shorter:
                     short_name, short_cells = shorter[task]
                     short = [c for c in short_cells if c["method"] == name and c[key]]
                     if short:
-                        steps = sorted({step for cell in short for step in cell["timesteps"]})
-                        values = [[v for c in short if (v := _at(c, step, key)) is not None] for step in steps]
                         ax.plot(
-                            steps,
-                            [np.mean(v) for v in values],
+                            *_mean_by_step(short, key),
                             "--",
                             color=COLORS[name],
                             linewidth=1.2,

@@ -16,6 +16,8 @@ from sb3_moorl.checkpoints import read_checkpoint
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
 import learning  # type: ignore[import-not-found]
+import learning_cell  # type: ignore[import-not-found]
+import learning_grid  # type: ignore[import-not-found]
 
 TASK = "pendulum-tiny"
 SMALL = dict(batch_size=16, learning_starts=50, buffer_size=2000, policy_kwargs=dict(net_arch=[16]))
@@ -51,26 +53,26 @@ def tiny_task(monkeypatch, tmp_path):
         minari.create_dataset_from_buffers(
             "test/pendulum/ref-v0", buffers, env="Pendulum-v1", ref_min_score=-1400.0, ref_max_score=-150.0, data_format="hdf5"
         )
-    task = learning.Task("Pendulum-v1", "test/pendulum/ref-v0", 300, eval_freq=50, n_eval_episodes=1, kwargs=SMALL)
-    monkeypatch.setitem(learning.TASKS, TASK, task)
-    monkeypatch.setattr(learning, "RESULTS", str(tmp_path / "results"))
-    monkeypatch.setattr(learning, "CELLS", str(tmp_path / "results" / "cells"))
+    task = learning_grid.Task("Pendulum-v1", "test/pendulum/ref-v0", 300, eval_freq=50, n_eval_episodes=1, kwargs=SMALL)
+    monkeypatch.setitem(learning_grid.TASKS, TASK, task)
+    monkeypatch.setattr(learning_cell, "RESULTS", str(tmp_path / "results"))
+    monkeypatch.setattr(learning_cell, "CELLS", str(tmp_path / "results" / "cells"))
     return task
 
 
 def test_cell_resumes_where_it_stopped(tiny_task):
-    folder = learning.checkpoint_folder(TASK, "moorl", 0)
+    folder = learning_cell.checkpoint_folder(TASK, "moorl", 0)
     crash = Recorder(stop_at=230)
     with pytest.raises(Interrupted):
-        learning.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=crash)
-    assert not os.path.exists(learning.cell_path(TASK, "moorl", 0))
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=crash)
+    assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
     checkpoint = read_checkpoint(folder)
     assert checkpoint is not None and checkpoint["num_timesteps"] == 200
     assert checkpoint["history"]["timesteps"] == [50, 100, 150, 200]
     assert sorted(os.listdir(folder)) == ["latest", "step_200"]  # older checkpoints are removed
 
     resumed = Recorder()
-    result = learning.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=resumed)
+    result = learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=resumed)
     # no step lost or repeated: the resumed segment starts at 201, the evaluations are those of one run
     assert resumed.meta_steps[0][0] == 201 and resumed.meta_steps[-1][0] == 300
     assert result["timesteps"] == [50, 100, 150, 200, 250, 300]
@@ -79,13 +81,13 @@ def test_cell_resumes_where_it_stopped(tiny_task):
     assert result["dataset"]["episodes"] == 3 and result["dataset"]["steps"] == 600
     assert {"mujoco", "gymnasium"} <= set(result["versions"]) and result["machine"]["torch_cpu_capability"]
     assert not os.path.exists(folder)
-    with open(learning.cell_path(TASK, "moorl", 0)) as file:
+    with open(learning_cell.cell_path(TASK, "moorl", 0)) as file:
         assert json.load(file)["timesteps"] == result["timesteps"]
 
     # the same meta-step schedule as an uninterrupted run of the same cell, over the same horizon
-    learning.set_results_folder(os.path.join(learning.RESULTS, "uninterrupted"))
+    learning_cell.set_results_folder(os.path.join(learning_cell.RESULTS, "uninterrupted"))
     whole = Recorder()
-    learning.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=whole)
+    learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=whole)
     assert crash.horizons == resumed.horizons == whole.horizons == {300}
     # steps 1-200 from the first segment (201-230 were lost with the crash and run again), 201-300 from the second
     assert crash.meta_steps[:200] + resumed.meta_steps == whole.meta_steps
@@ -120,34 +122,34 @@ def test_baseline_cells_train_as_their_method_says_and_resume(tiny_task, method,
     """
     crash = SettingsRecorder(stop_at=230)
     with pytest.raises(Interrupted):
-        learning.run_cell(TASK, method, 0, checkpoint_freq=100, callback=crash)
+        learning_cell.run_cell(TASK, method, 0, checkpoint_freq=100, callback=crash)
     resumed = SettingsRecorder()
-    result = learning.run_cell(TASK, method, 0, checkpoint_freq=100, callback=resumed)
+    result = learning_cell.run_cell(TASK, method, 0, checkpoint_freq=100, callback=resumed)
     assert crash.settings == resumed.settings == {settings}
     # the share of offline samples in each train() call: every batch half offline (8 of 16), or no dataset at all
     assert crash.offline_shares == resumed.offline_shares == ({0.5} if method == "symmetric" else set())
     assert result["timesteps"] == [50, 100, 150, 200, 250, 300] and result["resumed_at"] == [200]
-    options = {key: value for key, value in learning.METHODS[method].items() if key != "offline"}
+    options = {key: value for key, value in learning_grid.METHODS[method].items() if key != "offline"}
     assert result["uses_offline_data"] == settings[0] and result["options"] == {**SMALL, **options}
 
 
 def test_checkpoints_fall_on_evaluations(tiny_task):
     with pytest.raises(ValueError, match="multiple of eval_freq"):
-        learning.run_cell(TASK, "moorl", 0, checkpoint_freq=75)
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=75)
 
 
 def test_cell_refuses_a_dataset_scored_otherwise(tiny_task, monkeypatch):
     """A dataset rebuilt with other reference scores than the grid's pins would give incomparable scores."""
-    monkeypatch.setitem(learning.DATASET_PINS, tiny_task.dataset_id, dict(ref_min_score=-1400.0, ref_max_score=-100.0))
+    monkeypatch.setitem(learning_cell.DATASET_PINS, tiny_task.dataset_id, dict(ref_min_score=-1400.0, ref_max_score=-100.0))
     with pytest.raises(ValueError, match=r"reference scores -1400.0 / -150.0, but .* -1400.0 / -100.0.*--overwrite"):
-        learning.run_cell(TASK, "moorl", 0)
-    assert not os.path.exists(learning.cell_path(TASK, "moorl", 0))
+        learning_cell.run_cell(TASK, "moorl", 0)
+    assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
     # within float noise of the pins (the same teacher's return, measured on another CPU): accepted
-    learning.check_reference_scores(tiny_task.dataset_id, -1400.0, -100.0 * (1 + 1e-9))
+    learning_cell.check_reference_scores(tiny_task.dataset_id, -1400.0, -100.0 * (1 + 1e-9))
 
 
 def test_pins_cover_the_grid_datasets():
-    assert {task.dataset_id for task in learning.TASKS.values()} == set(learning.DATASET_PINS)
+    assert {task.dataset_id for task in learning_grid.TASKS.values()} == set(learning_cell.DATASET_PINS)
 
 
 def test_datasets_command_rebuilds_the_named_datasets_alone(monkeypatch):
