@@ -171,7 +171,7 @@ def collect_dataset(
     :return: The new dataset
     """
     _check_arguments(quality, policy, n_steps, target_fraction, ref_min_score, ref_max_score)
-    _check_settings(
+    check_collection_settings(
         counts=dict(
             ref_episodes=ref_episodes, ref_random_episodes=ref_random_episodes, calibration_episodes=calibration_episodes,
             calibration_tries=calibration_tries, eval_freq=eval_freq, eval_episodes=eval_episodes,
@@ -195,7 +195,7 @@ def collect_dataset(
     if isinstance(expert, RandomTeacher):
         expert = None
 
-    ref_min_score, ref_max_score, num_ref_episodes = _reference_scores(
+    ref_min_score, ref_max_score, num_ref_episodes = collection_reference_scores(
         env, expert, ref_min_score, ref_max_score, ref_episodes, ref_random_episodes, ref_seed, log
     )
 
@@ -302,7 +302,7 @@ def _check_arguments(
         raise ValueError("Give ref_max_score too, or a teacher policy to measure it")
 
 
-def _check_settings(
+def check_collection_settings(
     counts: dict[str, int], non_negative: dict[str, float], ref_scores: tuple[float | None, float | None]
 ) -> None:
     """Refuse settings that would give NaN scores or fail after minutes of work (episode counts of 0, ...)."""
@@ -321,7 +321,7 @@ def _check_settings(
         raise ValueError(f"ref_min_score and ref_max_score are both {given[0]}: normalised scores would divide by 0")
 
 
-def _reference_scores(
+def collection_reference_scores(
     env: gym.Env,
     expert: Teacher | None,
     ref_min_score: float | None,

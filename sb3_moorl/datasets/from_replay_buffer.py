@@ -37,7 +37,7 @@ from stable_baselines3.common.preprocessing import is_image_space, is_image_spac
 from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.vec_env import VecTransposeImage
 
-from sb3_moorl.datasets.collect import _check_settings, _reference_scores
+from sb3_moorl.datasets.collect import check_collection_settings, collection_reference_scores
 from sb3_moorl.datasets.envs import make_env
 from sb3_moorl.datasets.scoring import REF_SEED
 from sb3_moorl.datasets.summary import summarize_dataset
@@ -395,7 +395,7 @@ def dataset_from_replay_buffer(
     """
     if ref_min_score is not None and ref_max_score is None:
         raise ValueError("Give ref_max_score (--ref-max-score) too: a replay buffer has no expert to measure it")
-    _check_settings(
+    check_collection_settings(
         counts=dict(ref_random_episodes=ref_random_episodes), non_negative={}, ref_scores=(ref_min_score, ref_max_score)
     )
     check_dataset_id(dataset_id, overwrite)  # fail early; an existing dataset is replaced only when writing
@@ -415,7 +415,7 @@ def dataset_from_replay_buffer(
                 raise
             raise ValueError(f"{path!r}: {error}") from error
         if ref_max_score is not None:  # the random return measured when not given, as `collect` measures it
-            ref_min_score, ref_max_score, _ = _reference_scores(
+            ref_min_score, ref_max_score, _ = collection_reference_scores(
                 env, None, ref_min_score, ref_max_score, 1, ref_random_episodes, ref_seed, lambda message: None
             )
         info: dict[str, Any] = {
