@@ -42,14 +42,14 @@ docs: $(DOCS_STAMP)
 	$(BIN)/python -m sphinx -E -W --keep-going -b html docs docs/_build/html
 
 lint: install
-	$(BIN)/ruff check sb3_moorl tests benchmarks
+	$(BIN)/ruff check sb3_moorl tests benchmarks scripts docs/conf.py
 
 format: install
-	$(BIN)/ruff format sb3_moorl tests benchmarks
-	$(BIN)/ruff check --fix sb3_moorl tests benchmarks
+	$(BIN)/ruff format sb3_moorl tests benchmarks scripts docs/conf.py
+	$(BIN)/ruff check --fix sb3_moorl tests benchmarks scripts docs/conf.py
 
 check-codestyle: install
-	$(BIN)/ruff format --check sb3_moorl tests benchmarks
+	$(BIN)/ruff format --check sb3_moorl tests benchmarks scripts docs/conf.py
 
 type: install
 	$(BIN)/mypy

@@ -57,6 +57,16 @@ def load_cells() -> list[dict[str, Any]]:
     return cells
 
 
+NOT_RECORDED = "not recorded"  # a cell or checkpoint older than a record (versions, machine, segments)
+
+
+def _machine() -> dict[str, str]:
+    """The CPU a cell runs on: the same seed gives other episodes on another CPU (docs/datasets.md)."""
+    import torch as th
+
+    return {"cpu": cpu_model(), "torch_cpu_capability": th.backends.cpu.get_cpu_capability()}
+
+
 def _git_commit() -> str:
     try:
         return subprocess.run(
@@ -162,6 +172,7 @@ def run_cell(
     # Mean Q of the meta critic on a fixed batch of dataset transitions, at every evaluation (the paper's Figure on
     # Q-value stability); the same batch for every method of a task and seed
     dataset = minari.load_dataset(task.dataset_id)
+    check_pinned_steps(task.dataset_id, dataset.total_steps)
     probe_buffer = OfflineBuffer.from_minari(dataset, model.observation_space, model.action_space, device=model.device)  # type: ignore[arg-type]
     generator_state = th.random.get_rng_state()
     th.manual_seed(1234 + seed)
@@ -172,10 +183,16 @@ def run_cell(
     dataset_summary = {"episodes": summary.n_episodes, "steps": summary.n_steps, "mean_episode_return": summary.mean_return}
     q_values: list[float] = []
     elapsed, resumed_at = 0.0, []
+    # Each part of the run, with the code and the machine it ran on: a 300K cell is resumed across sessions, maybe on
+    # another CPU (issue #35); a checkpoint written before the record has one part "not recorded"
+    segment = {"from_step": 0, "commit": commit, "machine": _machine()}
+    segments = [segment]
     if checkpoint is not None:
         evaluation.history = checkpoint["history"]
         q_values, elapsed, resumed_at = checkpoint["q_value"], checkpoint["wall_time_s"], checkpoint["resumed_at"]
         resumed_at.append(model.num_timesteps)
+        earlier = checkpoint.get("segments", [{"from_step": 0, "commit": NOT_RECORDED, "machine": NOT_RECORDED}])
+        segments = [*earlier, {**segment, "from_step": model.num_timesteps}]
 
     class QProbe(BaseCallback):
         def _on_step(self) -> bool:
@@ -210,6 +227,7 @@ def run_cell(
                 "q_value": q_values,
                 "wall_time_s": elapsed + time.perf_counter() - segment_start,
                 "resumed_at": resumed_at,
+                "segments": segments,
             }
             write_checkpoint(folder, steps, save, state)
 
@@ -253,7 +271,8 @@ def run_cell(
             "python": platform.python_version(),
         },
         # the same seed gives other episodes on another CPU (docs/datasets.md): the machine is part of the result
-        "machine": {"cpu": cpu_model(), "torch_cpu_capability": th.backends.cpu.get_cpu_capability()},
+        "machine": _machine(),
+        "segments": segments,
     }
     os.makedirs(CELLS, exist_ok=True)
     path = cell_path(task_name, method, seed)
@@ -262,6 +281,20 @@ def run_cell(
     os.replace(path + ".tmp", path)  # a cell file exists only when the cell is complete
     shutil.rmtree(folder, ignore_errors=True)
     return result
+
+
+def check_pinned_steps(dataset_id: str, total_steps: int) -> None:
+    """
+    Raise if a dataset whose size the grid pins (``steps``: 1M for halfcheetah-random, issue #35) holds another
+    number of steps: a build at the script's default size has the same reference scores, so that check passes it.
+    """
+    pinned = DATASET_PINS.get(dataset_id, {}).get("steps")
+    if pinned is not None and total_steps != pinned:
+        raise ValueError(
+            f"{dataset_id} holds {total_steps} steps, but the grid's cells learn from {int(pinned)} "
+            f"({os.path.basename(DATASET_PINS_FILE)}): rebuild it with "
+            f"`python benchmarks/learning.py datasets --overwrite --only {dataset_id}`"
+        )
 
 
 def check_reference_scores(dataset_id: str, ref_min: float | None, ref_max: float | None) -> None:

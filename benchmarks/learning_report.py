@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 from aggregates import Aggregate, compute, figures, plot, report_lines
+from learning_cell import NOT_RECORDED
 from learning_stats import (
     average,
     curves,
@@ -25,7 +26,6 @@ from learning_stats import (
     values_at,
 )
 
-NOT_RECORDED = "not recorded"  # a cell older than a record (versions, machine)
 LAST_EVALUATIONS = 10  # the steadiness table's window: 55K-100K of a 100K run evaluated every 5K (issue #18)
 LABELS = {
     "sac": "SAC (online only)",

@@ -6,8 +6,10 @@ Layout: ``<folder>/step_<N>/`` holds what the run saves (an SB3 model, its repla
 ``<folder>/latest`` names the newest complete checkpoint. It is replaced atomically once that checkpoint is
 written, and the older checkpoints are removed after it.
 
-A replay buffer is pickled with its filled rows only (``CompactReplayBuffer``): SB3 pickles the whole preallocated
-buffer, 294 MiB for a 1M-transition Walker2d buffer however few transitions it holds (2.9 MiB here at 10K).
+A replay buffer is pickled with its filled rows only, and a next observation that is the next row's observation only
+once (``CompactReplayBuffer``): SB3 pickles the whole preallocated buffer, 294 MiB for a 1M-transition Walker2d
+buffer however few transitions it holds (2.9 MiB with the filled rows alone at 10K; 1.73 MB instead of 3.08 MB for a
+10K-step HalfCheetah buffer with its next observations shared).
 ``CompactReplayBufferMixin`` gives an algorithm both ways: it saves compact buffers, and refuses to load a file that
 cannot be read or was filled by another environment or model (the model keeps its own buffer).
 """
@@ -129,8 +131,8 @@ class CompactReplayBuffer:
 
     A next observation that is, bit for bit, the observation of the row after it (every step of an episode but its
     last, for one environment's column) is not pickled twice: the file keeps a mask of those rows and the next
-    observations of the others, about half of a Box buffer's bytes (issue #35: the learning cells' checkpoints are
-    committed; a 10K-step HalfCheetah buffer, float64 observations, is 1.73 MB instead of 3.08 MB).
+    observations of the others: 44 % less for a Box buffer (issue #35: the learning cells' checkpoints are committed;
+    a 10K-step HalfCheetah buffer, float64 observations, is 1.73 MB instead of 3.08 MB).
 
     :param buffer: The replay buffer to pickle
     """
@@ -141,7 +143,7 @@ class CompactReplayBuffer:
     def __reduce__(self) -> tuple[Any, ...]:
         buffer = self.buffer
         size = buffer.buffer_size
-        n_rows = size if buffer.full else buffer.pos + 1  # a full buffer is pickled whole
+        n_rows = size if buffer.full else buffer.pos + 1  # a full buffer keeps all its rows (next observations shared)
         getstate = getattr(buffer, "__getstate__", None)  # HerReplayBuffer's leaves out its env; object's is 3.11+
         state: dict[str, Any] = dict(getstate() if getstate is not None else vars(buffer))
 
@@ -267,6 +269,9 @@ class CompactReplayBufferMixin(_Algorithm):
         assert self.replay_buffer is not None, "The replay buffer is not defined"
         save_to_pkl(path, CompactReplayBuffer(self.replay_buffer), self.verbose)
 
+    def _replay_buffer_replaced(self) -> None:
+        """Called after a buffer is loaded into a model that had none to compare its n-step returns with."""
+
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         """
         Load a replay buffer from a pickle file (see ``OffPolicyAlgorithm.load_replay_buffer``), refusing one that
@@ -282,7 +287,7 @@ class CompactReplayBufferMixin(_Algorithm):
         # returns are then compared with none (issue #36), the spaces and the number of environments still are
         had_buffer = "replay_buffer" in self.__dict__
         own_buffer: ReplayBuffer | None = self.__dict__.get("replay_buffer")
-        own_n_step = None if own_buffer is None else n_step_settings(self.replay_buffer, self.gamma)
+        own_n_step = None if own_buffer is None else n_step_settings(own_buffer, self.gamma)
         try:
             super().load_replay_buffer(path, truncate_last_traj)
             assert self.replay_buffer is not None
@@ -303,6 +308,8 @@ class CompactReplayBufferMixin(_Algorithm):
                     f"{'; its '.join(mismatches)}. Load it into a model of the environment (number of environments, "
                     "n_steps) that filled it."
                 )
+            if own_n_step is None:
+                self._replay_buffer_replaced()
         except BaseException as error:
             # SB3 sets the buffer before its own checks: the model keeps its own, or stays without one
             if had_buffer:

@@ -20,7 +20,7 @@ script prints a summary.
 
 Run it from the repository root, in the project's virtual environment (it needs pip to reach PyPI):
 
-    OMP_NUM_THREADS=1 python scripts/sb3_compatibility.py            # all selected tests (6 to 9 minutes here)
+    OMP_NUM_THREADS=1 python scripts/sb3_compatibility.py            # all selected tests (3 to 6 minutes here)
     python scripts/sb3_compatibility.py -k test_save_load --keep     # a subset; keep the temporary folder
     python scripts/sb3_compatibility.py --list                       # only list the selected tests
     python scripts/sb3_compatibility.py --source /tmp/stable_baselines3-2.9.2   # an extracted sdist, no download
@@ -276,6 +276,9 @@ def main() -> int:
     parser.add_argument("--report", type=Path, default=DEFAULT_REPORT, help="markdown report (default: %(default)s)")
     parser.add_argument("pytest_args", nargs="*", help="more pytest arguments (after --)")
     args = parser.parse_args()
+    if (args.keyword or args.pytest_args) and args.report == DEFAULT_REPORT:
+        # the committed report is of the whole selection: a subset writes elsewhere
+        parser.error("-k or extra pytest arguments run a subset: give --report PATH for its report")
 
     version = importlib.metadata.version("stable-baselines3")
     workdir = Path(tempfile.mkdtemp(prefix="sb3_compatibility_"))

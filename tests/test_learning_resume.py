@@ -80,6 +80,10 @@ def test_cell_resumes_where_it_stopped(tiny_task):
     assert result["resumed_at"] == [200]
     assert result["dataset"]["episodes"] == 3 and result["dataset"]["steps"] == 600
     assert {"mujoco", "gymnasium"} <= set(result["versions"]) and result["machine"]["torch_cpu_capability"]
+    # each part of the run with its code and machine (issue #35: a 300K cell is resumed across sessions)
+    assert [part["from_step"] for part in result["segments"]] == [0, 200]
+    assert all(part["commit"] == result["commit"] and part["machine"] == result["machine"] for part in result["segments"])
+    assert checkpoint["segments"] == result["segments"][:1]
     assert not os.path.exists(folder)
     with open(learning_cell.cell_path(TASK, "moorl", 0)) as file:
         assert json.load(file)["timesteps"] == result["timesteps"]
@@ -133,6 +137,24 @@ def test_baseline_cells_train_as_their_method_says_and_resume(tiny_task, method,
     assert result["uses_offline_data"] == settings[0] and result["options"] == {**SMALL, **options}
 
 
+def test_a_checkpoint_written_before_segments_were_recorded_resumes(tiny_task):
+    """The 300K cells of issue #35 started at a commit that recorded no segments: the first part is "not recorded"."""
+    with pytest.raises(Interrupted):
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=Recorder(stop_at=130))
+    folder = learning_cell.checkpoint_folder(TASK, "moorl", 0)
+    checkpoint = read_checkpoint(folder)
+    assert checkpoint is not None
+    state_file = os.path.join(checkpoint["path"], "state.json")
+    with open(state_file) as file:
+        state = json.load(file)
+    del state["segments"]
+    with open(state_file, "w") as file:
+        json.dump(state, file)
+    result = learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100)
+    assert result["segments"][0] == {"from_step": 0, "commit": "not recorded", "machine": "not recorded"}
+    assert result["segments"][1]["from_step"] == 100 and result["segments"][1]["commit"] == result["commit"]
+
+
 def test_checkpoints_fall_on_evaluations(tiny_task):
     with pytest.raises(ValueError, match="multiple of eval_freq"):
         learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=75)
@@ -146,6 +168,16 @@ def test_cell_refuses_a_dataset_scored_otherwise(tiny_task, monkeypatch):
     assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
     # within float noise of the pins (the same teacher's return, measured on another CPU): accepted
     learning_cell.check_reference_scores(tiny_task.dataset_id, -1400.0, -100.0 * (1 + 1e-9))
+
+
+def test_cell_refuses_a_dataset_of_another_size(tiny_task, monkeypatch):
+    """Issue #35: halfcheetah-random is pinned at 1M steps; a build at the default size has the same references."""
+    pins = dict(ref_min_score=-1400.0, ref_max_score=-150.0, steps=10**6)
+    monkeypatch.setitem(learning_cell.DATASET_PINS, tiny_task.dataset_id, pins)
+    with pytest.raises(ValueError, match=r"holds \d+ steps, but the grid's cells learn from 1000000 .*--overwrite --only"):
+        learning_cell.run_cell(TASK, "moorl", 0)
+    assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
+    learning_cell.check_pinned_steps(tiny_task.dataset_id, 10**6)  # the pinned size: accepted
 
 
 def test_pins_cover_the_grid_datasets():

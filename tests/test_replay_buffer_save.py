@@ -248,3 +248,27 @@ def _assert_same_buffer_bits(loaded: ReplayBuffer, saved: ReplayBuffer) -> None:
     for name in ("observations", "next_observations", "actions", "rewards", "dones"):
         a, b = getattr(loaded, name), getattr(saved, name)
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+
+
+def test_an_n_step_buffer_loaded_into_a_model_without_one_resets_the_offline_returns(pendulum_dataset, tmp_path):
+    """The offline returns follow the online buffer's (issue #15): loading a 3-step buffer where a 1-step one was
+    deleted makes the offline buffer be read again with 3-step returns, not keep its 1-step ones."""
+    filled = MOORL("MlpPolicy", "Pendulum-v1", n_steps=3, **COLLECT)
+    filled.learn(60)
+    filled.save_replay_buffer(tmp_path / "n_step.pkl")
+    model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=pendulum_dataset, **COLLECT)
+    model.learn(20)
+    assert model.offline_buffer is not None and model.offline_buffer.n_steps == 1
+    del model.replay_buffer
+    model.load_replay_buffer(tmp_path / "n_step.pkl")
+    assert model.offline_buffer is None
+    model.learn(20, reset_num_timesteps=False)
+    assert model.offline_buffer is not None and (model.offline_buffer.n_steps, model.offline_buffer.gamma) == (3, 0.99)
+
+    # the same returns: the offline buffer is kept
+    same = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=pendulum_dataset, n_steps=3, **COLLECT)
+    same.learn(20)
+    offline = same.offline_buffer
+    del same.replay_buffer
+    same.load_replay_buffer(tmp_path / "n_step.pkl")
+    assert same.offline_buffer is offline

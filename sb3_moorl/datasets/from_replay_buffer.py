@@ -207,7 +207,7 @@ def _observations_in_env_units(values: Tree, space: spaces.Space, transposes: An
 
 
 def _actions_in_env_units(actions: np.ndarray, space: spaces.Space, scaled_actions: bool) -> np.ndarray:
-    """Buffer actions, flattened to (n, action_dim) and, for Box spaces, rescaled to [-1, 1], as the environment took them."""
+    """Buffer actions as the environment took them: reshaped to its space, Box ones rescaled from SB3's [-1, 1]."""
     assert space.shape is not None and space.dtype is not None
     actions = actions.reshape(len(actions), *space.shape)
     if not isinstance(space, spaces.Box) or not scaled_actions:

@@ -3,8 +3,9 @@ The offline side of MOORL: the dataset it is given (resolved, attached, checked,
 the batches it draws from the offline and the online buffers.
 
 ``OfflineDatasetMixin`` goes before ``OffPolicyAlgorithm`` in the algorithm's bases; it sets and reads attributes of
-the model itself (``offline_dataset_id``, ``offline_dataset_episodes``, ``offline_buffer`` are saved with it), so that
-models saved before the mixin existed load unchanged.
+the model itself (``offline_dataset_id`` and ``offline_dataset_episodes`` are saved with it; the dataset handle and
+``offline_buffer`` never are, they are read again at the next ``learn()``), so that models saved before the mixin
+existed load unchanged.
 """
 
 import warnings
@@ -131,6 +132,13 @@ class OfflineDatasetMixin(_Algorithm):
         """Check the dataset's spaces (metadata only) against the model's; raise a clear error on a mismatch."""
         check_observation_space(dataset.observation_space, self.observation_space, dataset_id_of(dataset))
         check_action_space(dataset.action_space, self.action_space, dataset_id_of(dataset))
+
+    def _replay_buffer_replaced(self) -> None:
+        # A buffer loaded into a model that had none (issue #36): the offline buffer's n-step returns follow the online
+        # buffer's (issue #15), so one built for other returns is read again, at the next learn()
+        offline = self.offline_buffer
+        if offline is not None and (offline.n_steps, offline.gamma) != self._n_step_settings():
+            self.offline_buffer = None
 
     def _setup_offline_buffer(self) -> None:
         """Read the offline dataset into the offline buffer, once (issue #2: lazily, never at ``load()``)."""
