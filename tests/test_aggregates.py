@@ -14,7 +14,7 @@ import aggregates  # type: ignore[import-not-found]
 from aggregates import Aggregate, score_matrix  # type: ignore[import-not-found]
 from learning_report import Study, default_aggregates, write_report  # type: ignore[import-not-found]
 
-# 3 runs x 4 tasks, as fractions of the normalisation; run 2's first task ties with y's run 0
+# 3 runs x 4 tasks, as fractions of the normalisation; X's run 0 ties with Y's run 0 on the first task
 X = np.array([[0.1, 0.5, 0.9, 1.2], [0.2, 0.4, 0.7, 1.0], [0.3, 0.6, 0.8, 1.1]])
 Y = np.array([[0.1, 0.3, 0.95, 0.6], [0.25, 0.4, 0.65, 0.9], [0.0, 0.55, 0.85, 0.7]])
 
