@@ -202,9 +202,18 @@ def command_report(args: argparse.Namespace) -> None:
     aggregates = default_aggregates(main_tasks, MAIN_METHODS, SEEDS, studies)
     aggregates.append(Aggregate(title, budget_tasks, LONG_METHODS, SEEDS, comparison, "paper_budget"))
     write_report(
-        cells, main_tasks, MAIN_METHODS, ABLATION_TASK, ABLATION_METHODS, SEEDS, results, studies, aggregates,
-        budget_lines, [paper_budget.FIGURE],
-    )  # fmt: skip
+        cells,
+        main_tasks,
+        MAIN_METHODS,
+        ABLATION_TASK,
+        ABLATION_METHODS,
+        SEEDS,
+        results,
+        studies=studies,
+        aggregates=aggregates,
+        extra_lines=budget_lines,
+        extra_figures=[paper_budget.FIGURE],
+    )
     # beside each 300K task, the 100K runs of the same 30K task (their meta step annealed over 100K)
     shorter = {
         task: (hundred_k, [cell for cell in cells if cell["task"] == hundred_k])

@@ -7,7 +7,7 @@ reported as such, at the step its checkpoint reached: a partial result, never a 
 """
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -21,7 +21,9 @@ FIGURE = "paper_budget.png"
 Cell = dict[str, Any]
 
 
-def running_cells(grid: Sequence[tuple[str, str, int]], finished: Sequence[Cell], checkpoint_folder: Any) -> list[Cell]:
+def running_cells(
+    grid: Sequence[tuple[str, str, int]], finished: Sequence[Cell], checkpoint_folder: Callable[[str, str, int], str]
+) -> list[Cell]:
     """
     The grid's unfinished cells that have a checkpoint, as cells: their evaluations so far, ``running`` set.
 
@@ -162,6 +164,13 @@ def plot(
     MOORL's meta step size (``1 - t / budget``, the default anneal) on the score panel, and the mean curves of a
     shorter run of the task (``shorter``: task -> its name and cells) dashed beside them.
 
+    :param tasks: the tasks, a row of two panels (score, Q) each
+    :param methods: (method, reference)
+    :param seeds: the seeds drawn
+    :param cells: finished and running cells (running ones have ``running`` set)
+    :param budget: the cells' number of steps (the x axis, and the anneal's end)
+    :param output: the folder of the figure
+    :param shorter: for a task, a shorter run's name and cells, drawn dashed (the 100K runs beside the 300K ones)
     :return: the figure's file name
     """
     import matplotlib
