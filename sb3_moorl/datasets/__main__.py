@@ -19,6 +19,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 
@@ -57,6 +58,18 @@ def _add_output_arguments(group: argparse._ArgumentGroup, progress: bool) -> Non
     if progress:
         group.add_argument("--no-progress", action="store_true", help="no progress bar")
     group.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def _output_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of ``_add_output_arguments``' options, for the function that writes the dataset."""
+    return {
+        "description": args.description,
+        "author": args.author,
+        "code_permalink": args.code_permalink,
+        "jpeg_encoding": not args.no_jpeg,
+        "overwrite": args.overwrite,
+        "verbose": 0 if args.quiet else 1,
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -237,13 +250,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 ref_episodes=args.ref_episodes,
                 ref_random_episodes=args.ref_random_episodes,
                 ref_seed=args.ref_seed,
-                description=args.description,
-                author=args.author,
-                code_permalink=args.code_permalink,
-                jpeg_encoding=not args.no_jpeg,
-                overwrite=args.overwrite,
                 progress=not (args.no_progress or args.quiet),
-                verbose=0 if args.quiet else 1,
+                **_output_options(args),
             )
         elif args.command == "from-replay-buffer":
             dataset_from_replay_buffer(
@@ -257,12 +265,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 ref_max_score=args.ref_max_score,
                 ref_random_episodes=args.ref_random_episodes,
                 ref_seed=args.ref_seed,
-                description=args.description,
-                author=args.author,
-                code_permalink=args.code_permalink,
-                jpeg_encoding=not args.no_jpeg,
-                overwrite=args.overwrite,
-                verbose=0 if args.quiet else 1,
+                **_output_options(args),
             )
         elif args.command == "combine":
             dataset = combine_datasets(
