@@ -19,6 +19,8 @@ sessions and machines.
     python benchmarks/learning.py run --grid validation  # issue #18: the chosen variants on the other 5 tasks, 3 seeds
     python benchmarks/learning.py run --grid long        # issue #18: 100K cells, resumable
     python benchmarks/learning.py run --grid paper-budget   # issue #35: 300K cells, 2 tasks x 3 seeds, resumable
+    python benchmarks/learning.py run --grid paper-budget --stop-by 21:45   # each cell stops after its last
+                                                      # checkpoint before 21:45 (exit status 75), none lost
 
 Methods (one class, four settings, same gradient budget: 4 SAC gradient steps per environment step):
 ``sac`` (online only, ``meta_update=False``), ``symmetric`` (every batch half offline, half online, no
@@ -32,15 +34,27 @@ run and its files ``learning_cell.py``, the report ``learning_report.py`` (with 
 """
 
 import argparse
+import datetime
+import math
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import learning_cell
-from learning_cell import DATASET_PINS_FILE, DEFAULT_RESULTS, HERE, cell_path, checkpoint_folder, run_cell
+from learning_cell import (
+    DATASET_PINS_FILE,
+    DEFAULT_RESULTS,
+    HERE,
+    STOPPED_EXIT_CODE,
+    CellStopped,
+    cell_path,
+    checkpoint_folder,
+    run_cell,
+)
 from learning_grid import (
     ABLATION_METHODS,
     ABLATION_TASK,
@@ -63,7 +77,35 @@ from learning_grid import (
     paper_budget_grid,
 )
 
-DEFAULT_STORE = os.path.join(HERE, ".minari")  # git-ignored: datasets are rebuilt, not committed
+DEFAULT_STORE = os.path.join(HERE, ".minari")  # git-ignored: datasets are rebuilt, not committed, but for
+# the builds in COMMITTED_DATASETS, which `datasets` copies into the store: the 300K cells' halfcheetah-medium (issue #35)
+COMMITTED_DATASETS = os.path.join(HERE, "datasets")
+
+
+def parse_stop_by(text: str, now: datetime.datetime | None = None) -> float:
+    """
+    A stop time as seconds since the epoch: ``HH:MM`` (the next such time of day, local: tomorrow's if it has
+    passed today), ``+MIN`` (minutes from now) or ``@SEC`` (seconds since the epoch, as ``run`` hands its cells).
+
+    :param text: The ``--stop-by`` argument
+    :param now: The current time (tests)
+    :raises argparse.ArgumentTypeError: for any other text, a NaN or an infinity
+    """
+    now = now or datetime.datetime.now()
+    try:
+        if text.startswith("@"):
+            stop = float(text[1:])
+        elif text.startswith("+"):
+            stop = now.timestamp() + 60.0 * float(text[1:])
+        else:
+            hours, minutes = (int(part) for part in text.split(":"))
+            moment = now.replace(hour=hours, minute=minutes, second=0, microsecond=0)
+            stop = (moment if moment > now else moment + datetime.timedelta(days=1)).timestamp()
+    except ValueError:
+        stop = math.nan
+    if not math.isfinite(stop):
+        raise argparse.ArgumentTypeError(f"--stop-by {text!r}: give HH:MM (a time of day), +MIN (minutes) or @SEC (epoch)")
+    return stop
 
 
 def _cell_arguments(task: str, method: str, seed: int) -> list[str]:
@@ -88,15 +130,28 @@ def command_run(args: argparse.Namespace) -> None:
     if args.max_cells:
         todo = todo[: args.max_cells]
     os.makedirs(os.path.join(results, "logs"), exist_ok=True)
+    stop_by = args.stop_by
+    if stop_by is not None:
+        print(f"cells stop by {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(stop_by))}, each after a checkpoint")
+    stopped = False  # once a cell has stopped for the stop time, no other starts
 
     def launch(cell: tuple[str, str, int]) -> None:
+        nonlocal stopped
+        if stop_by is not None and (stopped or learning_cell._now() >= stop_by):
+            print(f"{cell_name(*cell)}: not started (stop time)", flush=True)
+            return
         log_path = os.path.join(results, "logs", cell_name(*cell) + ".log")
         command = [sys.executable, __file__, "--results", results, *_cell_arguments(*cell)]
         command += ["--timesteps", str(args.timesteps)] if args.timesteps else []
+        command += ["--stop-by", f"@{stop_by}"] if stop_by is not None else []
         start = time.perf_counter()
         with open(log_path, "w") as log:
             code = subprocess.call(command, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"})
-        status = "done" if code == 0 else f"FAILED (exit {code}, see {log_path})"
+        if code == STOPPED_EXIT_CODE:
+            stopped = True
+            status = "stopped for the stop time after a checkpoint (resume: run again)"
+        else:
+            status = "done" if code == 0 else f"FAILED (exit {code}, see {log_path})"
         print(f"{cell_name(*cell)}: {status} in {time.perf_counter() - start:.0f} s", flush=True)
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
@@ -128,13 +183,51 @@ def command_list(args: argparse.Namespace) -> None:
             continue
         checkpoint = None if done else read_checkpoint(checkpoint_folder(*cell))
         if checkpoint is not None:  # an interrupted cell: its command resumes it
-            print(f"started {cell_name(*cell)} (checkpoint at {checkpoint['num_timesteps']} steps)")
+            steps, hours = checkpoint["num_timesteps"], checkpoint.get("wall_time_s", 0.0) / 3600
+            pace = f", {hours:.1f} h so far" if hours else ""
+            if hours and steps:  # what is left at the pace so far (two cells side by side, as the grid runs them)
+                pace += f", about {hours * (TASKS[cell[0]].timesteps - steps) / steps:.1f} h left at that pace"
+            print(f"started {cell_name(*cell)} (checkpoint at {steps} steps{pace})")
         else:
             print(("done    " if done else "missing ") + cell_name(*cell))
 
 
+def committed_datasets() -> list[str]:
+    """The dataset ids whose builds travel with the repository (``benchmarks/datasets/<id>``, Minari's layout)."""
+    found = []
+    for folder, _, files in os.walk(COMMITTED_DATASETS):
+        if os.path.basename(folder) == "data" and "metadata.json" in files:  # <id>/data/metadata.json
+            found.append(os.path.relpath(os.path.dirname(folder), COMMITTED_DATASETS).replace(os.sep, "/"))
+    return sorted(found)
+
+
+def copy_committed_dataset(dataset_id: str, store: str, overwrite: bool) -> bool:
+    """
+    Copy the committed build of ``dataset_id`` into ``store``, the committed folder only read: the cells of the
+    300K grid learn from it on any CPU (another CPU builds other episodes, issue #35).
+
+    :return: whether it was copied (False: the store holds it and ``overwrite`` is off)
+    """
+    source, target = os.path.join(COMMITTED_DATASETS, dataset_id), os.path.join(store, dataset_id)
+    if os.path.realpath(target) == os.path.realpath(source):
+        raise SystemExit(f"The store {store} is the committed datasets' folder: give another store (--store)")
+    if os.path.exists(target) and not overwrite:
+        print(f"== {dataset_id} exists, skipped (--overwrite replaces it with the committed build)")
+        return False
+    staging = target + ".copying"
+    shutil.rmtree(staging, ignore_errors=True)
+    shutil.copytree(source, staging)
+    shutil.rmtree(target, ignore_errors=True)
+    os.replace(staging, target)  # the store never holds half a copy under the dataset's name
+    print(f"== {dataset_id} copied from {os.path.relpath(source, os.path.dirname(HERE))}")
+    return True
+
+
 def command_datasets(args: argparse.Namespace) -> None:
-    """Build the datasets of the tasks with the project's collector (scripts/build_datasets.sh)."""
+    """
+    Build the datasets of the tasks with the project's collector (scripts/build_datasets.sh); those committed with
+    the repository (:func:`committed_datasets`) are copied instead.
+    """
     script = os.path.join(HERE, os.pardir, "scripts", "build_datasets.sh")
     env = {**os.environ, "DATASETS": "hopper halfcheetah walker2d pointmaze mountaincar", "STEPS": str(args.steps)}
     env.update(PINS=DATASET_PINS_FILE, **({"OVERWRITE": "1"} if args.overwrite else {}))
@@ -146,6 +239,10 @@ def command_datasets(args: argparse.Namespace) -> None:
                 f"--only: {', '.join(unknown)} is not a dataset of the grid's tasks; they are: {', '.join(known)}"
             )
         env["ONLY"] = " ".join(args.only)
+    committed = [dataset_id for dataset_id in committed_datasets() if not args.only or dataset_id in args.only]
+    for dataset_id in committed:
+        copy_committed_dataset(dataset_id, os.environ["MINARI_DATASETS_PATH"], args.overwrite)
+    env["SKIP"] = " ".join(committed_datasets())
     # The grid's qualities: medium-replay (a training run per environment, hours) is not one of its tasks
     env.setdefault("LEVELS", "random medium expert medium-expert")
     env.setdefault("AGENTS_DIR", os.path.join(HERE, os.pardir, os.pardir, "shared", "agents"))
@@ -237,6 +334,11 @@ def main() -> None:
     run.add_argument("--seeds", nargs="*", type=int)
     run.add_argument("--max-cells", type=int, default=0, help="run at most this many cells")
     run.add_argument("--timesteps", type=int, default=0, help="override the tasks' budgets (use another --results)")
+    stop_help = (
+        "HH:MM, +MIN or @SEC: after each checkpoint a cell stops (exit status 75) if the next one, at the pace of "
+        "the last interval, would come later; resumable, no step lost (issue #35)"
+    )
+    run.add_argument("--stop-by", type=parse_stop_by, help=stop_help + "; no cell starts after it")
     cell = sub.add_parser("cell", help="run one cell in this process")
     cell.add_argument("--task", required=True, choices=list(TASKS))
     cell.add_argument("--method", required=True, choices=list(METHODS))
@@ -244,6 +346,7 @@ def main() -> None:
     cell.add_argument("--progress-bar", action="store_true")
     cell.add_argument("--timesteps", type=int, default=0, help="override the task's budget (smoke runs)")
     cell.add_argument("--eval-freq", type=int, default=0, help="override the task's evaluation frequency")
+    cell.add_argument("--stop-by", type=parse_stop_by, help=stop_help)
     sub.add_parser("report", help="rebuild the table and the plots from the finished cells")
     listing = sub.add_parser("list", help="list done, started (checkpointed) and missing cells")
     listing.add_argument("--grid", choices=list(GRIDS), default="main")
@@ -264,7 +367,13 @@ def main() -> None:
     if args.command == "run":
         command_run(args)
     elif args.command == "cell":
-        run_cell(args.task, args.method, args.seed, args.progress_bar, args.timesteps, args.eval_freq)
+        try:
+            run_cell(
+                args.task, args.method, args.seed, args.progress_bar, args.timesteps, args.eval_freq, stop_by=args.stop_by
+            )
+        except CellStopped as stop:
+            print(f"{cell_name(args.task, args.method, args.seed)}: {stop}", flush=True)
+            sys.exit(STOPPED_EXIT_CODE)
     elif args.command == "report":
         command_report(args)
     elif args.command == "list":

@@ -26,7 +26,7 @@ RESULTS, CELLS = DEFAULT_RESULTS, os.path.join(DEFAULT_RESULTS, "cells")
 # whose reference scores differ (its scores would not be comparable with the other cells')
 DATASET_PINS_FILE = os.path.join(HERE, "dataset_pins.json")
 with open(DATASET_PINS_FILE) as pins_file:
-    DATASET_PINS: dict[str, dict[str, float]] = json.load(pins_file)
+    DATASET_PINS: dict[str, dict[str, Any]] = json.load(pins_file)
 
 
 def set_results_folder(folder: str) -> None:
@@ -58,6 +58,29 @@ def load_cells() -> list[dict[str, Any]]:
 
 
 NOT_RECORDED = "not recorded"  # a cell or checkpoint older than a record (versions, machine, segments)
+# The exit status of a cell that stopped for its stop time, after a checkpoint (sysexits' EX_TEMPFAIL: run it again)
+STOPPED_EXIT_CODE = 75
+_now = time.time  # the wall clock of stop times (tests replace it)
+
+
+class CellStopped(Exception):
+    """A cell stopped after a checkpoint, since the next one would come after its stop time (``--stop-by``)."""
+
+    def __init__(self, num_timesteps: int, stop_by: float) -> None:
+        stop = time.strftime("%H:%M:%S", time.localtime(stop_by))
+        super().__init__(f"stopped at {num_timesteps} steps (its latest checkpoint): the next would come after {stop}")
+        self.num_timesteps = num_timesteps
+
+
+def next_checkpoint_is_late(now: float, last_interval_s: float, stop_by: float) -> bool:
+    """
+    Whether a checkpoint one more interval away, at the pace of the last one, would come after ``stop_by``.
+
+    :param now: Seconds since the epoch, at the checkpoint just written
+    :param last_interval_s: Seconds the last interval took (since the previous checkpoint, or the cell's start)
+    :param stop_by: Seconds since the epoch by which the cell must have stopped
+    """
+    return now + last_interval_s > stop_by
 
 
 def _machine() -> dict[str, str]:
@@ -85,6 +108,7 @@ def run_cell(
     eval_freq: int = 0,
     checkpoint_freq: int = 10_000,
     callback: Any = None,
+    stop_by: float | None = None,
 ) -> dict[str, Any]:
     """
     Train one cell in this process and write its results file.
@@ -101,7 +125,10 @@ def run_cell(
     :param eval_freq: override of the task's evaluation frequency
     :param checkpoint_freq: environment steps between checkpoints, a multiple of the evaluation frequency; 0: none
     :param callback: an extra SB3 callback (tests interrupt a cell with one)
+    :param stop_by: seconds since the epoch: after each checkpoint, stop (:class:`CellStopped`) if the next one, at
+        the last interval's pace, would come after it, so that a session can end with no step lost (issue #35)
     :return: what the results file holds
+    :raises CellStopped: stopped for ``stop_by``, its latest checkpoint written (or, past it already, not started)
     """
     import gymnasium as gym
     import gymnasium_robotics
@@ -138,6 +165,22 @@ def run_cell(
     commit = _git_commit()  # the code this process runs: read at the start, not when the cell ends
     folder = checkpoint_folder(task_name, method, seed)
     checkpoint = read_checkpoint(folder)
+    if stop_by is not None and _now() >= stop_by:
+        raise CellStopped(0 if checkpoint is None else checkpoint["num_timesteps"], stop_by)
+    # What the cell learns from: datasets rebuilt on another machine hold other episodes (DATASET_PINS), and a cell
+    # resumed on those would learn from two datasets in one run (issue #35)
+    dataset = minari.load_dataset(task.dataset_id)
+    check_pinned_steps(task.dataset_id, dataset.total_steps)
+    summary = summarize_dataset(dataset)  # the collector's own figures (docs/datasets.md), cut episodes left out
+    dataset_summary = {
+        "episodes": summary.n_episodes,
+        "steps": summary.n_steps,
+        "mean_episode_return": summary.mean_return,
+        "sha256": summary.fingerprint,
+    }
+    check_pinned_fingerprint(task.dataset_id, summary.fingerprint)
+    if checkpoint is not None:
+        check_same_dataset(task.dataset_id, checkpoint.get("dataset"), dataset_summary)
     if checkpoint is None:
         model = MOORL(
             task.policy,
@@ -171,16 +214,11 @@ def run_cell(
 
     # Mean Q of the meta critic on a fixed batch of dataset transitions, at every evaluation (the paper's Figure on
     # Q-value stability); the same batch for every method of a task and seed
-    dataset = minari.load_dataset(task.dataset_id)
-    check_pinned_steps(task.dataset_id, dataset.total_steps)
     probe_buffer = OfflineBuffer.from_minari(dataset, model.observation_space, model.action_space, device=model.device)  # type: ignore[arg-type]
     generator_state = th.random.get_rng_state()
     th.manual_seed(1234 + seed)
     probe = probe_buffer.sample(1024)
     th.random.set_rng_state(generator_state)
-    # What the cell learned from: datasets rebuilt on another machine hold other episodes (DATASET_PINS)
-    summary = summarize_dataset(dataset)  # the collector's own figures (docs/datasets.md), cut episodes left out
-    dataset_summary = {"episodes": summary.n_episodes, "steps": summary.n_steps, "mean_episode_return": summary.mean_return}
     q_values: list[float] = []
     elapsed, resumed_at = 0.0, []
     # Each part of the run, with the code and the machine it ran on: a 300K cell is resumed across sessions, maybe on
@@ -208,6 +246,8 @@ def run_cell(
     class Checkpoint(BaseCallback):
         """Saves the cell at the start of a rollout: the previous step's transition is stored and trained on."""
 
+        interval_start = _now()  # of the interval that the next checkpoint ends, for the pace of --stop-by
+
         def _on_step(self) -> bool:
             return True
 
@@ -228,8 +268,13 @@ def run_cell(
                 "wall_time_s": elapsed + time.perf_counter() - segment_start,
                 "resumed_at": resumed_at,
                 "segments": segments,
+                "dataset": dataset_summary,
             }
             write_checkpoint(folder, steps, save, state)
+            now = _now()
+            if stop_by is not None and next_checkpoint_is_late(now, now - self.interval_start, stop_by):
+                raise CellStopped(steps, stop_by)
+            self.interval_start = now
 
     callbacks = [evaluation, QProbe(), Checkpoint(), *([callback] if callback is not None else [])]
     model.learn(
@@ -294,6 +339,41 @@ def check_pinned_steps(dataset_id: str, total_steps: int) -> None:
             f"{dataset_id} holds {total_steps} steps, but the grid's cells learn from {int(pinned)} "
             f"({os.path.basename(DATASET_PINS_FILE)}): rebuild it with "
             f"`python benchmarks/learning.py datasets --overwrite --only {dataset_id}`"
+        )
+
+
+def check_pinned_fingerprint(dataset_id: str, fingerprint: str | None) -> None:
+    """
+    Raise if a dataset whose transitions the grid pins (``sha256``, ``sb3_moorl.datasets.dataset_fingerprint``)
+    holds other ones: the same collector, seed and pins give other episodes on another CPU (docs/datasets.md), so
+    the cells would learn from another dataset than the grid's others (issue #35).
+    """
+    pinned = DATASET_PINS.get(dataset_id, {}).get("sha256")
+    if pinned is not None and fingerprint != pinned:
+        raise ValueError(
+            f"{dataset_id} holds other transitions (sha256 {fingerprint}) than the grid's cells learn from "
+            f"(sha256 {pinned}, {os.path.basename(DATASET_PINS_FILE)}; the same build on another CPU gives other "
+            "episodes): build it on a machine of the pin's `built_on` "
+            f"(`python benchmarks/learning.py datasets --overwrite --only {dataset_id}`) or copy that build into "
+            "this machine's store (MINARI_DATASETS_PATH)"
+        )
+
+
+def check_same_dataset(dataset_id: str, recorded: dict[str, Any] | None, found: dict[str, Any]) -> None:
+    """
+    Raise if a checkpoint was written while learning from other transitions than ``dataset_id`` holds now (a
+    rebuild): resumed, the cell would learn from two datasets in one run. A checkpoint written before the record
+    (no ``dataset``) is checked by the pin alone (:func:`check_pinned_fingerprint`).
+    """
+    if recorded is None or recorded.get("sha256") is None:
+        return
+    if recorded["sha256"] != found["sha256"]:
+        raise ValueError(
+            f"The checkpoint learned from {dataset_id} with sha256 {recorded['sha256']} ({recorded['episodes']} "
+            f"episodes, mean return {recorded['mean_episode_return']:.2f}), but the store's {dataset_id} has sha256 "
+            f"{found['sha256']} ({found['episodes']} episodes, mean return {found['mean_episode_return']:.2f}): "
+            "resuming would mix two datasets in one run. Put the checkpoint's build back in the store "
+            "(MINARI_DATASETS_PATH), or remove the checkpoint folder to start the cell again"
         )
 
 

@@ -23,6 +23,7 @@
 #   ONLY         dataset IDs to build, among those DATASETS and LEVELS select (default: all of them), e.g.
 #                ONLY="local/halfcheetah/medium-v0" OVERWRITE=1 rebuilds that one dataset alone
 #   OVERWRITE    1: rebuild existing datasets
+#   SKIP         dataset IDs never built here, e.g. those `benchmarks/learning.py datasets` copies from the repository
 #   PYTHON       python interpreter (default python)
 #   EXTRA_ARGS   more arguments for every `collect`, e.g. "--no-progress --ref-episodes 20"
 #   PINS         JSON file of per-dataset `collect` arguments, {"local/hopper/medium-v0": {"noise_sigma": 0.2, ...}}:
@@ -53,6 +54,7 @@ PYTHON="${PYTHON:-python}"
 EXTRA_ARGS="${EXTRA_ARGS:-}"
 PINS="${PINS:-}"
 ONLY="${ONLY:-}"
+SKIP="${SKIP:-}"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 
 overwrite_args=()
@@ -69,9 +71,14 @@ selected() {
     [[ -z "$ONLY" || " $ONLY " == *" $1 "* ]]
 }
 
-# announce ID: say what is built next; fails (skip it) when ONLY leaves ID out, or ID exists and OVERWRITE is not 1
+# announce ID: say what is built next; fails (skip it) when ONLY leaves ID out, SKIP names it, or ID exists and
+# OVERWRITE is not 1
 announce() {
     selected "$1" || return 1
+    if [[ " $SKIP " == *" $1 "* ]]; then
+        echo "== $1 skipped (SKIP)"
+        return 1
+    fi
     if [[ "$OVERWRITE" != "1" ]] && exists "$1"; then
         echo "== $1 exists, skipped (OVERWRITE=1 rebuilds it)"
         return 1
@@ -79,13 +86,15 @@ announce() {
     echo "== $1"
 }
 
-# pinned ID: the PINS file's arguments for ID, one per line ("--noise-sigma" then "0.2"); nothing without PINS
+# pinned ID: the PINS file's arguments for ID, one per line ("--noise-sigma" then "0.2"); nothing without PINS.
+# `sha256` and `built_on` pin what a build must hold and where it was made (the learning cells check them): no arguments
 pinned() {
     [[ -n "$PINS" ]] || return 0
     "$PYTHON" -c '
 import json, sys
 for key, value in json.load(open(sys.argv[1])).get(sys.argv[2], {}).items():
-    print("--" + key.replace("_", "-")); print(repr(value))' "$PINS" "$1"
+    if key not in ("sha256", "built_on"):
+        print("--" + key.replace("_", "-")); print(repr(value))' "$PINS" "$1"
 }
 
 # collect ID ARGS...: build one dataset unless it exists

@@ -14,7 +14,7 @@ import gymnasium as gym
 import minari
 import numpy as np
 import pytest
-from conftest import ImageEnv
+from conftest import ImageEnv, write_episodes
 from stable_baselines3 import SAC
 
 from sb3_moorl.datasets import (
@@ -26,6 +26,7 @@ from sb3_moorl.datasets import (
     collect_dataset,
     dataset_exists,
     combine_datasets,
+    dataset_fingerprint,
     guess_algo,
     load_sb3_model,
     make_env,
@@ -572,3 +573,27 @@ def test_image_teacher_loads_on_its_channel_last_env(tmp_path):
     observation, _ = env.reset(seed=0)
     action, _ = teacher.predict(observation, deterministic=True)
     assert action.shape == (1,) and env.action_space.contains(action)
+
+
+def test_fingerprint_names_the_transitions_not_the_metadata(counter_episodes):
+    """Issue #35: a learning cell pins its dataset by content; the same episodes with other metadata are the same."""
+    space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
+    first = write_episodes("test/counter/a-v0", counter_episodes, space, action_space)
+    same = write_dataset(
+        "test/counter/b-v0", counter_episodes, None, observation_space=space, action_space=action_space,
+        jpeg_encoding=False, collection_info={"seed": 7, "collection_time_s": 12.5}, ref_min_score=0.0, ref_max_score=1.0,
+    )  # fmt: skip
+    fingerprint = dataset_fingerprint(first)
+    assert re.fullmatch(r"[0-9a-f]{64}", fingerprint) and dataset_fingerprint(same) == fingerprint
+    assert summarize_dataset(first).fingerprint == fingerprint
+    # each of the five arrays counts, and so does the episodes' order
+    for index, field in enumerate(["observations", "actions", "rewards", "terminations", "truncations"]):
+        episodes = [dict(episode) for episode in counter_episodes]
+        changed = episodes[1][field].copy()
+        changed[-1] = changed[-1] + 1 if changed.dtype != bool else not changed[-1]
+        episodes[1][field] = changed
+        other = write_episodes(f"test/counter/changed{index}-v0", episodes, space, action_space)
+        assert dataset_fingerprint(other) != fingerprint, field
+    reordered = write_episodes("test/counter/reordered-v0", counter_episodes[::-1], space, action_space)
+    assert dataset_fingerprint(reordered) != fingerprint

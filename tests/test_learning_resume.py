@@ -1,5 +1,6 @@
 """A learning-benchmark cell stopped at any moment resumes from its last checkpoint (issue #18)."""
 
+import datetime
 import json
 import os
 import sys
@@ -13,6 +14,7 @@ from minari.data_collector import EpisodeBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_moorl.checkpoints import read_checkpoint
+from sb3_moorl.datasets import dataset_fingerprint
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
 import learning  # type: ignore[import-not-found]
@@ -180,6 +182,41 @@ def test_cell_refuses_a_dataset_of_another_size(tiny_task, monkeypatch):
     learning_cell.check_pinned_steps(tiny_task.dataset_id, 10**6)  # the pinned size: accepted
 
 
+def test_cell_refuses_a_dataset_other_than_the_pinned_one(tiny_task, monkeypatch):
+    """Issue #35: the same build gives other episodes on another CPU; a pinned sha256 refuses those, naming the fix."""
+    pins = dict(ref_min_score=-1400.0, ref_max_score=-150.0, sha256="0" * 64)
+    monkeypatch.setitem(learning_cell.DATASET_PINS, tiny_task.dataset_id, pins)
+    with pytest.raises(ValueError, match=r"holds other transitions \(sha256 [0-9a-f]{64}\) .* 0{64}.*built_on"):
+        learning_cell.run_cell(TASK, "moorl", 0)
+    assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
+    pins["sha256"] = dataset_fingerprint(minari.load_dataset(tiny_task.dataset_id))
+    learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=0)  # the pinned transitions: accepted
+
+
+def test_cell_refuses_to_resume_on_another_dataset(tiny_task):
+    """A checkpoint records its dataset's sha256: a rebuild with other episodes is refused, the checkpoint kept."""
+    with pytest.raises(Interrupted):
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=Recorder(stop_at=130))
+    folder = learning_cell.checkpoint_folder(TASK, "moorl", 0)
+    checkpoint = read_checkpoint(folder)
+    assert checkpoint is not None
+    dataset = minari.load_dataset(tiny_task.dataset_id)
+    assert checkpoint["dataset"]["sha256"] == dataset_fingerprint(dataset)
+    assert checkpoint["dataset"]["episodes"] == 3 and checkpoint["dataset"]["steps"] == 600
+    # the same id rebuilt with other episodes (another seed)
+    env = gym.make("Pendulum-v1")
+    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(rollout_episodes(env, n_episodes=3, seed=5))]
+    minari.delete_dataset(tiny_task.dataset_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        minari.create_dataset_from_buffers(
+            tiny_task.dataset_id, buffers, env="Pendulum-v1", ref_min_score=-1400.0, ref_max_score=-150.0, data_format="hdf5"
+        )
+    with pytest.raises(ValueError, match=r"with sha256 [0-9a-f]{64} \(3 episodes.*mix two datasets.*remove the checkpoint"):
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100)
+    assert read_checkpoint(folder)["path"] == checkpoint["path"]  # kept: removing it is the user's choice
+
+
 def test_pins_cover_the_grid_datasets():
     assert {task.dataset_id for task in learning_grid.TASKS.values()} == set(learning_cell.DATASET_PINS)
 
@@ -197,3 +234,125 @@ def test_datasets_command_rebuilds_the_named_datasets_alone(monkeypatch):
     with pytest.raises(SystemExit, match=r"local/hopper/medium-v1 is not a dataset of the grid's tasks.*medium-v0"):
         learning.command_datasets(learning.argparse.Namespace(**args, only=["local/hopper/medium-v1"]))
     assert len(calls) == 2
+
+
+class FakeClock:
+    """A wall clock that moves 10 s at each reading: stop times without sleeping or measuring (issue #35)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        self.now += 10.0
+        return self.now
+
+
+def test_a_cell_stops_after_the_checkpoint_before_its_stop_time_and_resumes(tiny_task, monkeypatch):
+    """`--stop-by`: the first checkpoint is at 100 steps; the next, at the same pace, would be late: stop there."""
+    monkeypatch.setattr(learning_cell, "_now", FakeClock())
+    with pytest.raises(learning_cell.CellStopped, match="stopped at 100 steps") as stopped:
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, stop_by=35.0)
+    assert stopped.value.num_timesteps == 100
+    checkpoint = read_checkpoint(learning_cell.checkpoint_folder(TASK, "moorl", 0))
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 100
+    assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
+    # past the stop time already: not even loaded
+    with pytest.raises(learning_cell.CellStopped, match="stopped at 100 steps"):
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, stop_by=1.0)
+    result = learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100)  # no stop time: to the end
+    assert result["timesteps"] == [50, 100, 150, 200, 250, 300] and result["resumed_at"] == [100]
+
+
+def test_next_checkpoint_is_late():
+    assert learning_cell.next_checkpoint_is_late(now=100.0, last_interval_s=30.0, stop_by=129.0)
+    assert not learning_cell.next_checkpoint_is_late(now=100.0, last_interval_s=30.0, stop_by=130.0)
+
+
+def test_stop_by_is_a_time_of_day_minutes_or_an_epoch():
+    now = datetime.datetime(2026, 12, 23, 20, 30)
+    assert learning.parse_stop_by("21:45", now) == datetime.datetime(2026, 12, 23, 21, 45).timestamp()
+    assert learning.parse_stop_by("08:00", now) == datetime.datetime(2026, 12, 24, 8, 0).timestamp()  # tomorrow
+    assert learning.parse_stop_by("+90", now) == now.timestamp() + 5400.0
+    assert learning.parse_stop_by("@1766000000.5", now) == 1766000000.5
+    for text in ("21h45", "+nan", "@inf", "soon", "25:00", ""):
+        with pytest.raises(learning.argparse.ArgumentTypeError, match="HH:MM"):
+            learning.parse_stop_by(text, now)
+
+
+def test_the_runner_starts_no_cell_after_one_stopped(monkeypatch, tmp_path, capsys):
+    """`run --stop-by`: each cell gets the resolved time; once one exits 75, the runner starts no other."""
+    commands = []
+
+    def call(command, stdout, stderr, env):
+        commands.append(command)
+        return learning_cell.STOPPED_EXIT_CODE
+
+    monkeypatch.setattr(learning.subprocess, "call", call)
+    monkeypatch.setattr(learning_cell, "RESULTS", str(tmp_path / "results"))
+    monkeypatch.setattr(learning_cell, "CELLS", str(tmp_path / "results" / "cells"))
+    monkeypatch.setattr(learning_cell, "_now", lambda: 1000.0)
+    args = dict(methods=["moorl", "symmetric"], tasks=["hopper-medium"], seeds=[0, 1], max_cells=0, timesteps=0)
+    learning.command_run(learning.argparse.Namespace(**args, jobs=1, grid="main", stop_by=2000.0))
+    assert len(commands) == 1 and commands[0][-2:] == ["--stop-by", "@2000.0"]
+    output = capsys.readouterr().out
+    assert "stopped for the stop time" in output and output.count("not started (stop time)") == 3
+    commands.clear()
+    learning.command_run(learning.argparse.Namespace(**args, jobs=1, grid="main", stop_by=500.0))  # past already
+    assert commands == []
+
+
+def test_datasets_command_copies_the_committed_builds(monkeypatch, tmp_path, minari_store):
+    """
+    Issue #35: builds committed with the repository are copied into the store, never rebuilt (SKIP) nor written; a
+    copy in the store is kept unless --overwrite.
+    """
+    env = gym.make("Pendulum-v1")
+    buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(rollout_episodes(env, n_episodes=2))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        dataset = minari.create_dataset_from_buffers("local/pendulum/committed-v0", buffers, env="Pendulum-v1")
+    fingerprint = dataset_fingerprint(dataset)
+    committed = tmp_path / "committed"
+    os.makedirs(committed / "local" / "pendulum")
+    os.replace(
+        os.path.join(minari_store, "local", "pendulum", "committed-v0"), committed / "local" / "pendulum" / "committed-v0"
+    )
+    monkeypatch.setattr(learning, "COMMITTED_DATASETS", str(committed))
+    committed_files = {path: path.read_bytes() for path in committed.rglob("*") if path.is_file()}
+    calls = []
+    monkeypatch.setattr(learning.subprocess, "run", lambda command, env, check: calls.append(env))
+    assert learning.committed_datasets() == ["local/pendulum/committed-v0"]
+
+    args = dict(steps=1000, only=None)
+    learning.command_datasets(learning.argparse.Namespace(**args, overwrite=False))
+    assert calls[-1]["SKIP"] == "local/pendulum/committed-v0"  # the build script leaves it alone
+    copy = minari.load_dataset("local/pendulum/committed-v0")
+    assert dataset_fingerprint(copy) == fingerprint
+    # a store copy that differs is kept without --overwrite, replaced with it
+    with open(os.path.join(minari_store, "local", "pendulum", "committed-v0", "marker"), "w") as file:
+        file.write("the store's")
+    learning.command_datasets(learning.argparse.Namespace(**args, overwrite=False))
+    assert os.path.exists(os.path.join(minari_store, "local", "pendulum", "committed-v0", "marker"))
+    learning.command_datasets(learning.argparse.Namespace(**args, overwrite=True))
+    assert not os.path.exists(os.path.join(minari_store, "local", "pendulum", "committed-v0", "marker"))
+    assert dataset_fingerprint(minari.load_dataset("local/pendulum/committed-v0")) == fingerprint
+    # --only another dataset: nothing copied, the committed one still skipped by the script
+    learning.command_datasets(learning.argparse.Namespace(steps=1000, only=["local/hopper/medium-v0"], overwrite=True))
+    assert calls[-1]["SKIP"] == "local/pendulum/committed-v0" and calls[-1]["ONLY"] == "local/hopper/medium-v0"
+    # the committed folder is only read, and never a store
+    assert {path: path.read_bytes() for path in committed.rglob("*") if path.is_file()} == committed_files
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(committed))
+    with pytest.raises(SystemExit, match="is the committed datasets' folder"):
+        learning.copy_committed_dataset("local/pendulum/committed-v0", str(committed), overwrite=True)
+
+
+def test_the_committed_halfcheetah_medium_is_the_pinned_one(monkeypatch):
+    """The build the 300K cells learn from travels with the repository, with the transitions its pin names."""
+    dataset_id = "local/halfcheetah/medium-v0"
+    assert learning.committed_datasets() == [dataset_id]
+    with open(os.path.join(learning.COMMITTED_DATASETS, dataset_id, "data", "metadata.json")) as file:
+        metadata = json.load(file)
+    assert metadata["total_steps"] == 100_000 and metadata["total_episodes"] == 100
+    monkeypatch.setenv("MINARI_DATASETS_PATH", learning.COMMITTED_DATASETS)  # read only
+    dataset = minari.load_dataset(dataset_id)
+    assert dataset_fingerprint(dataset) == learning_cell.DATASET_PINS[dataset_id]["sha256"]

@@ -39,7 +39,7 @@ from sb3_moorl.datasets.scoring import (
     reference_scores,
 )
 from sb3_moorl.datasets.store import minari_store
-from sb3_moorl.datasets.summary import DatasetSummary, summarize_dataset
+from sb3_moorl.datasets.summary import DatasetSummary, dataset_fingerprint, summarize_dataset
 from sb3_moorl.datasets.teachers import CallableTeacher, NoisyTeacher, RandomTeacher, SB3Teacher, Teacher
 from sb3_moorl.datasets.writer import (
     COLLECTION_METADATA_KEY,
@@ -78,6 +78,7 @@ __all__ = [
     "collect_dataset",
     "combine_datasets",
     "dataset_exists",
+    "dataset_fingerprint",
     "dataset_from_replay_buffer",
     "default_dataset_id",
     "ensure_env_registered",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import pathlib
@@ -44,6 +45,7 @@ class DatasetSummary:
     collection: dict[str, Any] = field(default_factory=dict)
     target_normalized_score: float | None = None
     reached_normalized_score: float | None = None
+    fingerprint: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """:return: The summary as a JSON-serialisable dict"""
@@ -72,6 +74,8 @@ class DatasetSummary:
             lines.append(f"success rate:     {100 * self.success_rate:.1f}%")
         if self.size_mb is not None:
             lines.append(f"size on disk:     {self.size_mb:.2f} MB")
+        if self.fingerprint is not None:
+            lines.append(f"sha256:           {self.fingerprint}")
         made = {key: value for key, value in self.collection.items() if key not in _NOT_SUMMARISED}
         if made:
             lines.append(f"made with:        {json.dumps(made, default=str)}")
@@ -83,11 +87,41 @@ def _size_mb(folder: os.PathLike | str) -> float:
     return sum(path.stat().st_size for path in pathlib.Path(folder).rglob("*") if path.is_file()) / 1e6
 
 
+def _hash_array(digest: Any, name: str, value: Any) -> None:
+    """Feed one field of an episode to ``digest``: its name, dtype and shape, then its bytes (dicts key by key)."""
+    if isinstance(value, dict):
+        for key in sorted(value):
+            _hash_array(digest, f"{name}/{key}", value[key])
+        return
+    array = np.ascontiguousarray(value)
+    digest.update(f"{name}:{array.dtype.str}:{array.shape};".encode())
+    digest.update(array.tobytes())
+
+
+def dataset_fingerprint(dataset: minari.MinariDataset) -> str:
+    """
+    The SHA-256 of a dataset's transitions: observations, actions, rewards, terminations and truncations of every
+    episode in order, with their dtypes and shapes. Metadata (the collection's settings, times, reference scores)
+    is left out, so two builds that hold the same episodes have the same fingerprint (issue #35: the same seed gives
+    other episodes on another CPU, and a learning cell must not resume on those).
+
+    :param dataset: A Minari dataset
+    :return: The hex digest
+    """
+    digest = hashlib.sha256()
+    for episode in dataset.iterate_episodes():
+        digest.update(f"episode {episode.id};".encode())
+        for name in ("observations", "actions", "rewards", "terminations", "truncations"):
+            _hash_array(digest, name, getattr(episode, name))
+    return digest.hexdigest()
+
+
 def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
     """
     Summarise a dataset: episodes, steps, mean return, normalised score, success rate and size.
 
-    Episodes cut short by the collection's step budget (listed in the metadata) are left out of the returns.
+    Episodes cut short by the collection's step budget (listed in the metadata) are left out of the returns. The
+    summary's ``fingerprint`` is :func:`dataset_fingerprint`'s.
 
     :param dataset: A Minari dataset or a local dataset id
     :return: The summary
@@ -132,4 +166,5 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
         collection=collection,
         target_normalized_score=target.get("normalized_score"),
         reached_normalized_score=target.get("reached_normalized_score"),
+        fingerprint=dataset_fingerprint(dataset),
     )
