@@ -78,8 +78,7 @@ from learning_grid import (
 )
 
 DEFAULT_STORE = os.path.join(HERE, ".minari")  # git-ignored: datasets are rebuilt, not committed, but for
-# the builds in COMMITTED_DATASETS, which `datasets` copies into the store: the 300K cells' halfcheetah-medium (issue #35)
-COMMITTED_DATASETS = os.path.join(HERE, "datasets")
+# the builds in COMMITTED_DATASETS, which `datasets` copies into the store
 
 
 def parse_stop_by(text: str, now: datetime.datetime | None = None) -> float:
@@ -195,9 +194,9 @@ def command_list(args: argparse.Namespace) -> None:
 def committed_datasets() -> list[str]:
     """The dataset ids whose builds travel with the repository (``benchmarks/datasets/<id>``, Minari's layout)."""
     found = []
-    for folder, _, files in os.walk(COMMITTED_DATASETS):
+    for folder, _, files in os.walk(learning_cell.COMMITTED_DATASETS):
         if os.path.basename(folder) == "data" and "metadata.json" in files:  # <id>/data/metadata.json
-            found.append(os.path.relpath(os.path.dirname(folder), COMMITTED_DATASETS).replace(os.sep, "/"))
+            found.append(os.path.relpath(os.path.dirname(folder), learning_cell.COMMITTED_DATASETS).replace(os.sep, "/"))
     return sorted(found)
 
 
@@ -208,7 +207,7 @@ def copy_committed_dataset(dataset_id: str, store: str, overwrite: bool) -> bool
 
     :return: whether it was copied (False: the store holds it and ``overwrite`` is off)
     """
-    source, target = os.path.join(COMMITTED_DATASETS, dataset_id), os.path.join(store, dataset_id)
+    source, target = os.path.join(learning_cell.COMMITTED_DATASETS, dataset_id), os.path.join(store, dataset_id)
     if os.path.realpath(target) == os.path.realpath(source):
         raise SystemExit(f"The store {store} is the committed datasets' folder: give another store (--store)")
     if os.path.exists(target) and not overwrite:

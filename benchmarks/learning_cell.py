@@ -25,6 +25,8 @@ RESULTS, CELLS = DEFAULT_RESULTS, os.path.join(DEFAULT_RESULTS, "cells")
 # grid's cells were scored with these reference scores: `datasets` builds with them, and a cell refuses a dataset
 # whose reference scores differ (its scores would not be comparable with the other cells')
 DATASET_PINS_FILE = os.path.join(HERE, "dataset_pins.json")
+# Builds that travel with the repository (<id>/data/, Minari's layout): the 300K cells' halfcheetah-medium (issue #35)
+COMMITTED_DATASETS = os.path.join(HERE, "datasets")
 with open(DATASET_PINS_FILE) as pins_file:
     DATASET_PINS: dict[str, dict[str, Any]] = json.load(pins_file)
 
@@ -348,15 +350,21 @@ def check_pinned_fingerprint(dataset_id: str, fingerprint: str | None) -> None:
     holds other ones: the same collector, seed and pins give other episodes on another CPU (docs/datasets.md), so
     the cells would learn from another dataset than the grid's others (issue #35).
     """
-    pinned = DATASET_PINS.get(dataset_id, {}).get("sha256")
-    if pinned is not None and fingerprint != pinned:
-        raise ValueError(
-            f"{dataset_id} holds other transitions (sha256 {fingerprint}) than the grid's cells learn from "
-            f"(sha256 {pinned}, {os.path.basename(DATASET_PINS_FILE)}; the same build on another CPU gives other "
-            "episodes): build it on a machine of the pin's `built_on` "
-            f"(`python benchmarks/learning.py datasets --overwrite --only {dataset_id}`) or copy that build into "
-            "this machine's store (MINARI_DATASETS_PATH)"
-        )
+    pins = DATASET_PINS.get(dataset_id, {})
+    pinned = pins.get("sha256")
+    if pinned is None or fingerprint == pinned:
+        return
+    command = f"`python benchmarks/learning.py datasets --overwrite --only {dataset_id}`"
+    if os.path.isdir(os.path.join(COMMITTED_DATASETS, dataset_id)):
+        fix = f"{command} replaces it with the build committed in benchmarks/datasets"
+    else:
+        built_on = pins.get("built_on", "not recorded")
+        fix = f"run {command} on a machine like the pin's ({built_on}), or copy that build into this store"
+    raise ValueError(
+        f"{dataset_id} holds other transitions (sha256 {fingerprint}) than the grid's cells learn from "
+        f"(sha256 {pinned}, {os.path.basename(DATASET_PINS_FILE)}; the same build on another CPU gives other "
+        f"episodes): {fix}"
+    )
 
 
 def check_same_dataset(dataset_id: str, recorded: dict[str, Any] | None, found: dict[str, Any]) -> None:

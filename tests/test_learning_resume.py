@@ -186,7 +186,7 @@ def test_cell_refuses_a_dataset_other_than_the_pinned_one(tiny_task, monkeypatch
     """Issue #35: the same build gives other episodes on another CPU; a pinned sha256 refuses those, naming the fix."""
     pins = dict(ref_min_score=-1400.0, ref_max_score=-150.0, sha256="0" * 64)
     monkeypatch.setitem(learning_cell.DATASET_PINS, tiny_task.dataset_id, pins)
-    with pytest.raises(ValueError, match=r"holds other transitions \(sha256 [0-9a-f]{64}\) .* 0{64}.*built_on"):
+    with pytest.raises(ValueError, match=r"holds other transitions \(sha256 [0-9a-f]{64}\) .* 0{64}.*--only .* a machine"):
         learning_cell.run_cell(TASK, "moorl", 0)
     assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
     pins["sha256"] = dataset_fingerprint(minari.load_dataset(tiny_task.dataset_id))
@@ -317,7 +317,7 @@ def test_datasets_command_copies_the_committed_builds(monkeypatch, tmp_path, min
     os.replace(
         os.path.join(minari_store, "local", "pendulum", "committed-v0"), committed / "local" / "pendulum" / "committed-v0"
     )
-    monkeypatch.setattr(learning, "COMMITTED_DATASETS", str(committed))
+    monkeypatch.setattr(learning_cell, "COMMITTED_DATASETS", str(committed))
     committed_files = {path: path.read_bytes() for path in committed.rglob("*") if path.is_file()}
     calls = []
     monkeypatch.setattr(learning.subprocess, "run", lambda command, env, check: calls.append(env))
@@ -350,9 +350,14 @@ def test_the_committed_halfcheetah_medium_is_the_pinned_one(monkeypatch):
     """The build the 300K cells learn from travels with the repository, with the transitions its pin names."""
     dataset_id = "local/halfcheetah/medium-v0"
     assert learning.committed_datasets() == [dataset_id]
-    with open(os.path.join(learning.COMMITTED_DATASETS, dataset_id, "data", "metadata.json")) as file:
+    with open(os.path.join(learning_cell.COMMITTED_DATASETS, dataset_id, "data", "metadata.json")) as file:
         metadata = json.load(file)
     assert metadata["total_steps"] == 100_000 and metadata["total_episodes"] == 100
-    monkeypatch.setenv("MINARI_DATASETS_PATH", learning.COMMITTED_DATASETS)  # read only
+    monkeypatch.setenv("MINARI_DATASETS_PATH", learning_cell.COMMITTED_DATASETS)  # read only
     dataset = minari.load_dataset(dataset_id)
     assert dataset_fingerprint(dataset) == learning_cell.DATASET_PINS[dataset_id]["sha256"]
+    # another build of it on this store is refused with the committed copy as the fix
+    with pytest.raises(
+        ValueError, match=r"--overwrite --only local/halfcheetah/medium-v0` replaces it with the build committed"
+    ):
+        learning_cell.check_pinned_fingerprint(dataset_id, "f" * 64)
