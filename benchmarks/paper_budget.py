@@ -213,7 +213,7 @@ def plot(
         step_ax.set_ylim(0, 1.05)
         step_ax.set_ylabel("MOORL's meta step size (dotted)", color="gray")
         if score_ax.get_legend_handles_labels()[0]:
-            score_ax.legend(fontsize=7, loc="upper left")
+            score_ax.legend(fontsize=7, loc="lower right")  # the curves rise from the lower left
         else:
             score_ax.text(0.5, 0.5, "no cells yet", ha="center", va="center", transform=score_ax.transAxes, color="gray")
     fig.suptitle(f"The paper's budget: {LABELS[methods[0]]} and {LABELS[methods[1]]}, seeds {list(seeds)}")
