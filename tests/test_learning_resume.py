@@ -139,22 +139,31 @@ def test_baseline_cells_train_as_their_method_says_and_resume(tiny_task, method,
     assert result["uses_offline_data"] == settings[0] and result["options"] == {**SMALL, **options}
 
 
-def test_a_checkpoint_written_before_segments_were_recorded_resumes(tiny_task):
-    """The 300K cells of issue #35 started at a commit that recorded no segments: the first part is "not recorded"."""
+def _checkpoint_of_an_interrupted_cell() -> dict:
+    """Run the tiny task's MOORL cell until a crash at step 130: its checkpoint, at step 100."""
     with pytest.raises(Interrupted):
         learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=Recorder(stop_at=130))
-    folder = learning_cell.checkpoint_folder(TASK, "moorl", 0)
-    checkpoint = read_checkpoint(folder)
-    assert checkpoint is not None
+    checkpoint = read_checkpoint(learning_cell.checkpoint_folder(TASK, "moorl", 0))
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 100
+    return checkpoint
+
+
+def test_a_checkpoint_written_before_segments_were_recorded_resumes(tiny_task):
+    """
+    The 300K cells of issue #35 started at a commit that recorded no segments (the first part is "not recorded")
+    and no dataset (the pin alone checks it).
+    """
+    checkpoint = _checkpoint_of_an_interrupted_cell()
     state_file = os.path.join(checkpoint["path"], "state.json")
     with open(state_file) as file:
         state = json.load(file)
-    del state["segments"]
+    del state["segments"], state["dataset"]
     with open(state_file, "w") as file:
         json.dump(state, file)
     result = learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100)
     assert result["segments"][0] == {"from_step": 0, "commit": "not recorded", "machine": "not recorded"}
     assert result["segments"][1]["from_step"] == 100 and result["segments"][1]["commit"] == result["commit"]
+    assert result["dataset"]["sha256"] == checkpoint["dataset"]["sha256"]  # recorded from the resumption on
 
 
 def test_checkpoints_fall_on_evaluations(tiny_task):
@@ -195,11 +204,8 @@ def test_cell_refuses_a_dataset_other_than_the_pinned_one(tiny_task, monkeypatch
 
 def test_cell_refuses_to_resume_on_another_dataset(tiny_task):
     """A checkpoint records its dataset's sha256: a rebuild with other episodes is refused, the checkpoint kept."""
-    with pytest.raises(Interrupted):
-        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=Recorder(stop_at=130))
+    checkpoint = _checkpoint_of_an_interrupted_cell()
     folder = learning_cell.checkpoint_folder(TASK, "moorl", 0)
-    checkpoint = read_checkpoint(folder)
-    assert checkpoint is not None
     dataset = minari.load_dataset(tiny_task.dataset_id)
     assert checkpoint["dataset"]["sha256"] == dataset_fingerprint(dataset)
     assert checkpoint["dataset"]["episodes"] == 3 and checkpoint["dataset"]["steps"] == 600
