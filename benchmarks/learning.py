@@ -238,10 +238,11 @@ def command_datasets(args: argparse.Namespace) -> None:
                 f"--only: {', '.join(unknown)} is not a dataset of the grid's tasks; they are: {', '.join(known)}"
             )
         env["ONLY"] = " ".join(args.only)
-    committed = [dataset_id for dataset_id in committed_datasets() if not args.only or dataset_id in args.only]
+    committed = committed_datasets()
     for dataset_id in committed:
-        copy_committed_dataset(dataset_id, os.environ["MINARI_DATASETS_PATH"], args.overwrite)
-    env["SKIP"] = " ".join(committed_datasets())
+        if not args.only or dataset_id in args.only:
+            copy_committed_dataset(dataset_id, os.environ["MINARI_DATASETS_PATH"], args.overwrite)
+    env["SKIP"] = " ".join(committed)
     # The grid's qualities: medium-replay (a training run per environment, hours) is not one of its tasks
     env.setdefault("LEVELS", "random medium expert medium-expert")
     env.setdefault("AGENTS_DIR", os.path.join(HERE, os.pardir, os.pardir, "shared", "agents"))

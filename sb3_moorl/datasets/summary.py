@@ -110,10 +110,15 @@ def dataset_fingerprint(dataset: minari.MinariDataset) -> str:
     """
     digest = hashlib.sha256()
     for episode in dataset.iterate_episodes():
-        digest.update(f"episode {episode.id};".encode())
-        for name in ("observations", "actions", "rewards", "terminations", "truncations"):
-            _hash_array(digest, name, getattr(episode, name))
+        _hash_episode(digest, episode)
     return digest.hexdigest()
+
+
+def _hash_episode(digest: Any, episode: Any) -> None:
+    """Feed one episode's transitions to ``digest`` (:func:`dataset_fingerprint`)."""
+    digest.update(f"episode {episode.id};".encode())
+    for name in ("observations", "actions", "rewards", "terminations", "truncations"):
+        _hash_array(digest, name, getattr(episode, name))
 
 
 def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
@@ -138,7 +143,9 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
     collection = dict(metadata.get(COLLECTION_METADATA_KEY) or {})
     cut = set(collection.get("cut_episodes", []))
     returns, successes = [], []
+    digest = hashlib.sha256()  # the fingerprint, in the same pass over the episodes
     for episode in dataset.iterate_episodes():
+        _hash_episode(digest, episode)
         if episode.id not in cut:
             returns.append(float(np.sum(episode.rewards)))
         if isinstance(episode.infos, dict) and "success" in episode.infos:
@@ -166,5 +173,5 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
         collection=collection,
         target_normalized_score=target.get("normalized_score"),
         reached_normalized_score=target.get("reached_normalized_score"),
-        fingerprint=dataset_fingerprint(dataset),
+        fingerprint=digest.hexdigest(),
     )
