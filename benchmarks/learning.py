@@ -1,19 +1,21 @@
 """
 Learning benchmark: does MOORL learn faster from offline + online data than SAC alone and than naive mixing?
 
-A grid of (task, method, seed) cells. Each cell is one process and one ``learn()`` call (SB3's schedules, the
-annealed meta step size among them, follow the progress of the current call), evaluated every ``eval_freq``
+A grid of (task, method, seed) cells. Each cell is one process that trains for the task's budget (the annealed meta
+step size follows ``meta_horizon``, or the run's length; a resumed cell goes on with ``reset_num_timesteps=False``),
+evaluated every ``eval_freq``
 steps with 10 deterministic episodes, scored D4RL-normalised against the dataset's reference scores. Each cell
 writes its own JSON file as soon as it ends; finished cells are skipped, so the grid can be spread over several
 sessions and machines.
 
     python benchmarks/learning.py datasets            # build the tasks' datasets (teachers in ../shared/agents), pinned:
-                                                      # the cells' reference scores and medium noise, dataset_pins.json
+                                                      # the cells' reference scores, medium noise and sizes,
+                                                      # dataset_pins.json; the committed builds are copied
     python benchmarks/learning.py datasets --overwrite --only local/hopper/medium-v0   # rebuild one of them
     python benchmarks/learning.py run --jobs 2        # run the missing cells, two processes
     python benchmarks/learning.py run --tasks hopper-medium --methods moorl --seeds 0
     python benchmarks/learning.py report              # table (markdown) and curves (PNG) from the finished cells
-    python benchmarks/learning.py list                # which cells are done / missing
+    python benchmarks/learning.py list                # which cells are done / started / missing
     python benchmarks/learning.py list --commands | parallel -j 2   # one command per missing cell, any scheduler
     python benchmarks/learning.py run --grid screening   # issue #18: meta-step variants, 2 tuning tasks x 2 seeds
     python benchmarks/learning.py run --grid validation  # issue #18: the chosen variants on the other 5 tasks, 3 seeds
@@ -22,7 +24,7 @@ sessions and machines.
     python benchmarks/learning.py run --grid paper-budget --stop-by 21:45   # each cell stops after its last
                                                       # checkpoint before 21:45 (exit status 75), none lost
 
-Methods (one class, four settings, same gradient budget: 4 SAC gradient steps per environment step):
+Methods (one class, six settings, same gradient budget: 4 SAC gradient steps per environment step):
 ``sac`` (online only, ``meta_update=False``), ``symmetric`` (every batch half offline, half online, no
 meta-update), ``moorl`` (paper defaults, K = 4, the meta step annealed over the cell's own 30K steps),
 ``moorl-paper-horizon`` (the same, annealed over the paper's 300K-step run: ``meta_horizon=300_000``), and
@@ -242,6 +244,8 @@ def command_datasets(args: argparse.Namespace) -> None:
     for dataset_id in committed:
         if not args.only or dataset_id in args.only:
             copy_committed_dataset(dataset_id, os.environ["MINARI_DATASETS_PATH"], args.overwrite)
+    if args.only and set(args.only) <= set(committed):
+        return  # nothing to build: the script would only look up teacher policies it does not need
     env["SKIP"] = " ".join(committed)
     # The grid's qualities: medium-replay (a training run per environment, hours) is not one of its tasks
     env.setdefault("LEVELS", "random medium expert medium-expert")

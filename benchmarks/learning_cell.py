@@ -23,7 +23,8 @@ RESULTS, CELLS = DEFAULT_RESULTS, os.path.join(DEFAULT_RESULTS, "cells")
 # The teachers' rollouts, and so the reference scores and the calibrated medium noise, come out differently on
 # another CPU (most likely torch's kernels, amplified by MuJoCo's chaos; docs/datasets.md). The
 # grid's cells were scored with these reference scores: `datasets` builds with them, and a cell refuses a dataset
-# whose reference scores differ (its scores would not be comparable with the other cells')
+# whose reference scores differ (its scores would not be comparable with the other cells'), whose size differs from a
+# pinned `steps`, or whose transitions differ from a pinned `sha256` (issue #35; a checkpoint records its dataset too)
 DATASET_PINS_FILE = os.path.join(HERE, "dataset_pins.json")
 # Builds that travel with the repository (<id>/data/, Minari's layout): the 300K cells' halfcheetah-medium (issue #35)
 COMMITTED_DATASETS = os.path.join(HERE, "datasets")

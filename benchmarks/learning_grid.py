@@ -39,7 +39,7 @@ class Task:
 
 
 # Budgets: 30K steps for locomotion and PointMaze (21-23 min per cell with two cells on a 2-core machine), 15K for
-# MountainCar (about 10 min): 69 cells are about 24 core-hours, what a few sessions of this project's machines allow
+# MountainCar (about 10 min): the first 69 cells were about 24 core-hours, what a few sessions of this project's machines allow
 TASKS: dict[str, Task] = {
     "hopper-random": Task("Hopper-v5", "local/hopper/random-v0", 30_000),
     "hopper-medium": Task("Hopper-v5", "local/hopper/medium-v0", 30_000),
@@ -58,7 +58,7 @@ TASKS: dict[str, Task] = {
 }
 # The 30K grid's tasks; the longer budgets below reuse their datasets (issue #18)
 MAIN_TASKS = tuple(TASKS)
-# Longer budgets (issue #18): 2 h to 2 h 20 min per 100K cell with two side by side (measured; 300K: about 7 h), so
+# Longer budgets (issue #18): 100 min to 2 h 25 min per 100K cell with two side by side (measured; 300K: 5 to 7 h), so
 # these cells checkpoint every 10K steps and resume (``run_cell``); each names the 30K task it lengthens
 LONG_TASKS = {"halfcheetah-medium-100k": "halfcheetah-medium", "walker2d-medium-100k": "walker2d-medium"}
 # The paper's own budget (issue #35): 300K steps, the meta step annealed over the whole run, on the two tasks where

@@ -146,9 +146,9 @@ def write_report(
         "# Learning benchmark: MOORL against SAC and symmetric sampling",
         "",
         "D4RL-normalised score (x100, against each dataset's `ref_min_score` / `ref_max_score`), mean ± standard error "
-        f"over seeds {list(seeds)}; 10 deterministic evaluation episodes per point. Reproduce with "
+        f"over seeds {list(seeds)}; 10 deterministic evaluation episodes per point. The 30K grid: "
         "`python benchmarks/learning.py datasets && python benchmarks/learning.py run --jobs 2 && "
-        "python benchmarks/learning.py report`.",
+        "python benchmarks/learning.py report`; the other sections' grids: docs/moorl.md, How to replicate.",
         "",
         "Differences: the first method's mean minus the second's ± their combined standard error; win / loss where it "
         "is more than two combined standard errors from 0, tie otherwise.",

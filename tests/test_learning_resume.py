@@ -352,6 +352,21 @@ def test_datasets_command_copies_the_committed_builds(monkeypatch, tmp_path, min
         learning.copy_committed_dataset("local/pendulum/committed-v0", str(committed), overwrite=True)
 
 
+def test_datasets_command_with_committed_datasets_alone_runs_no_build(monkeypatch):
+    """`datasets --only` of committed builds copies them and never starts the build script (which needs teachers)."""
+    copied, calls = [], []
+    monkeypatch.setattr(learning, "copy_committed_dataset", lambda dataset_id, store, overwrite: copied.append(dataset_id))
+    monkeypatch.setattr(learning.subprocess, "run", lambda command, env, check: calls.append(env))
+    args = dict(steps=1000, overwrite=False)
+    learning.command_datasets(learning.argparse.Namespace(**args, only=["local/halfcheetah/medium-v0"]))
+    assert copied == ["local/halfcheetah/medium-v0"] and calls == []
+    learning.command_datasets(
+        learning.argparse.Namespace(**args, only=["local/halfcheetah/medium-v0", "local/hopper/medium-v0"])
+    )
+    assert calls[-1]["ONLY"] == "local/halfcheetah/medium-v0 local/hopper/medium-v0"
+    assert calls[-1]["SKIP"] == "local/halfcheetah/medium-v0"
+
+
 def test_the_committed_halfcheetah_medium_is_the_pinned_one(monkeypatch):
     """The build the 300K cells learn from travels with the repository, with the transitions its pin names."""
     dataset_id = "local/halfcheetah/medium-v0"

@@ -8,8 +8,8 @@ start together, that has two gaps, closed here:
   (``psycopg.errors.UniqueViolation ... pg_type_typname_nsp_index``): the storage and the study are created
   first, retried with a random back-off, before any trial begins;
 - a killed worker leaves its trial ``RUNNING`` for ever: the storage records a heartbeat per running trial, so
-  that another worker marks a trial with a stale heartbeat ``FAIL`` and runs it again (``RetryFailedTrialCallback``)
-  instead of losing it.
+  that another worker marks a trial with a stale heartbeat ``FAIL`` and runs it again instead of losing it
+  (``RetryHeartbeatStaleTrialCallback``; ``RetryFailedTrialCallback`` before optuna 4.9).
 """
 
 import os
