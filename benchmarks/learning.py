@@ -340,7 +340,8 @@ def main() -> None:
     run.add_argument("--timesteps", type=int, default=0, help="override the tasks' budgets (use another --results)")
     stop_help = (
         "HH:MM, +MIN or @SEC: after each checkpoint a cell stops (exit status 75) if the next one, at the pace of "
-        "the last interval, would come later; resumable, no step lost (issue #35)"
+        "the last interval, would come later; resumable, no step lost (issue #35); a slower cell stops at the time "
+        "itself, resuming from its latest checkpoint"
     )
     run.add_argument("--stop-by", type=parse_stop_by, help=stop_help + "; no cell starts after it")
     cell = sub.add_parser("cell", help="run one cell in this process")

@@ -64,14 +64,27 @@ NOT_RECORDED = "not recorded"  # a cell or checkpoint older than a record (versi
 # The exit status of a cell that stopped for its stop time, after a checkpoint (sysexits' EX_TEMPFAIL: run it again)
 STOPPED_EXIT_CODE = 75
 _now = time.time  # the wall clock of stop times (tests replace it)
+# Environment steps between two readings of the clock for the stop time itself (about a minute of a 300K cell)
+STOP_CHECK_STEPS = 1_000
 
 
 class CellStopped(Exception):
-    """A cell stopped after a checkpoint, since the next one would come after its stop time (``--stop-by``)."""
+    """
+    A cell stopped for its stop time (``--stop-by``): after a checkpoint, since the next one would come after it, or,
+    slower than its last interval, at the stop time itself, its steps since its latest checkpoint lost.
 
-    def __init__(self, num_timesteps: int, stop_by: float) -> None:
+    :param num_timesteps: the steps of its latest checkpoint, where it resumes (0: none)
+    :param stop_by: the stop time, seconds since the epoch
+    :param reached: stopped at the stop time itself, not after a checkpoint
+    """
+
+    def __init__(self, num_timesteps: int, stop_by: float, reached: bool = False) -> None:
         stop = time.strftime("%H:%M:%S", time.localtime(stop_by))
-        super().__init__(f"stopped at {num_timesteps} steps (its latest checkpoint): the next would come after {stop}")
+        if reached:
+            message = f"reached the stop time {stop}: it resumes from its latest checkpoint, at {num_timesteps} steps"
+        else:
+            message = f"stopped at {num_timesteps} steps (its latest checkpoint): the next would come after {stop}"
+        super().__init__(message)
         self.num_timesteps = num_timesteps
 
 
@@ -84,6 +97,16 @@ def next_checkpoint_is_late(now: float, last_interval_s: float, stop_by: float) 
     :param stop_by: Seconds since the epoch by which the cell must have stopped
     """
     return now + last_interval_s > stop_by
+
+
+def stop_time_reached(num_timesteps: int, stop_by: float) -> bool:
+    """
+    Whether the stop time has come, read every ``STOP_CHECK_STEPS`` environment steps (False in between).
+
+    :param num_timesteps: the cell's environment steps so far
+    :param stop_by: Seconds since the epoch by which the cell must have stopped
+    """
+    return num_timesteps % STOP_CHECK_STEPS == 0 and _now() >= stop_by
 
 
 def _machine() -> dict[str, str]:
@@ -129,7 +152,8 @@ def run_cell(
     :param checkpoint_freq: environment steps between checkpoints, a multiple of the evaluation frequency; 0: none
     :param callback: an extra SB3 callback (tests interrupt a cell with one)
     :param stop_by: seconds since the epoch: after each checkpoint, stop (:class:`CellStopped`) if the next one, at
-        the last interval's pace, would come after it, so that a session can end with no step lost (issue #35)
+        the last interval's pace, would come after it, so that a session can end with no step lost (issue #35); a
+        cell slower than that (or before its first checkpoint) stops at ``stop_by`` itself, never running past it
     :return: what the results file holds
     :raises CellStopped: stopped for ``stop_by``, its latest checkpoint written (or, past it already, not started)
     """
@@ -250,16 +274,19 @@ def run_cell(
         """Saves the cell at the start of a rollout: the previous step's transition is stored and trained on."""
 
         interval_start = _now()  # of the interval that the next checkpoint ends, for the pace of --stop-by
+        latest = 0 if checkpoint is None else checkpoint["num_timesteps"]  # where a stopped cell resumes
 
         def _on_step(self) -> bool:
+            # Never past the stop time (a session ends there, issue #35): only the clock is read, training unchanged
+            if stop_by is not None and stop_time_reached(self.model.num_timesteps, stop_by):
+                raise CellStopped(self.latest, stop_by, reached=True)
             return True
 
         def _on_rollout_start(self) -> None:
             steps = self.model.num_timesteps
-            if not checkpoint_freq or steps == 0 or steps % checkpoint_freq or steps == task.timesteps:
-                return
-            if resumed_at and steps == resumed_at[-1]:
-                return  # the checkpoint this segment started from
+            off_interval = not checkpoint_freq or steps == 0 or steps % checkpoint_freq or steps == task.timesteps
+            if off_interval or (resumed_at and steps == resumed_at[-1]):
+                return  # no checkpoint due, or the one this segment started from
 
             def save(path: str) -> None:
                 model.save(os.path.join(path, "model.zip"))
@@ -274,6 +301,7 @@ def run_cell(
                 "dataset": dataset_summary,
             }
             write_checkpoint(folder, steps, save, state)
+            self.latest = steps
             now = _now()
             if stop_by is not None and next_checkpoint_is_late(now, now - self.interval_start, stop_by):
                 raise CellStopped(steps, stop_by)

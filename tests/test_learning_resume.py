@@ -269,6 +269,50 @@ def test_a_cell_stops_after_the_checkpoint_before_its_stop_time_and_resumes(tiny
     assert result["timesteps"] == [50, 100, 150, 200, 250, 300] and result["resumed_at"] == [100]
 
 
+class ClockAt(BaseCallback):
+    """Sets a fake wall clock to ``then`` once the run reaches ``step``: a cell slower than its last interval."""
+
+    def __init__(self, clock: list[float], step: int, then: float) -> None:
+        super().__init__()
+        self.clock, self.step, self.then = clock, step, then
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps == self.step:
+            self.clock[0] = self.then
+        return True
+
+
+def test_a_cell_slower_than_its_last_interval_stops_at_its_stop_time(tiny_task, monkeypatch):
+    """
+    `--stop-by` never lets a cell run past the stop time: at 100 steps the next checkpoint looks on time, the clock
+    then jumps past it at 150, and the cell stops at its next reading (every STOP_CHECK_STEPS), resuming from 100.
+    """
+    clock = [0.0]
+    monkeypatch.setattr(learning_cell, "_now", lambda: clock[0])
+    monkeypatch.setattr(learning_cell, "STOP_CHECK_STEPS", 10)
+    late = ClockAt(clock, step=150, then=1000.0)
+    with pytest.raises(learning_cell.CellStopped, match=r"reached the stop time .* at 100 steps") as stopped:
+        learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, callback=late, stop_by=500.0)
+    assert stopped.value.num_timesteps == 100
+    assert late.model.num_timesteps == 160  # the first reading at or after 150
+    assert read_checkpoint(learning_cell.checkpoint_folder(TASK, "moorl", 0))["num_timesteps"] == 100
+    assert not os.path.exists(learning_cell.cell_path(TASK, "moorl", 0))
+    clock[0] = 0.0
+    result = learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=100, stop_by=500.0)  # in time: to the end
+    assert result["timesteps"] == [50, 100, 150, 200, 250, 300] and result["resumed_at"] == [100]
+
+
+def test_a_stop_time_never_reached_leaves_training_unchanged(tiny_task, monkeypatch, tmp_path):
+    """Reading the clock for the stop time touches no generator: the same scores and Q values as with none."""
+    monkeypatch.setattr(learning_cell, "STOP_CHECK_STEPS", 10)
+    without = learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=0)
+    monkeypatch.setattr(learning_cell, "RESULTS", str(tmp_path / "again"))
+    monkeypatch.setattr(learning_cell, "CELLS", str(tmp_path / "again" / "cells"))
+    with_stop_time = learning_cell.run_cell(TASK, "moorl", 0, checkpoint_freq=0, stop_by=learning_cell._now() + 1e6)
+    assert with_stop_time["normalized_score"] == without["normalized_score"]
+    assert with_stop_time["q_value"] == without["q_value"]
+
+
 def test_next_checkpoint_is_late():
     assert learning_cell.next_checkpoint_is_late(now=100.0, last_interval_s=30.0, stop_by=129.0)
     assert not learning_cell.next_checkpoint_is_late(now=100.0, last_interval_s=30.0, stop_by=130.0)
