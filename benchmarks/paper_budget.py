@@ -103,28 +103,40 @@ def section_lines(
                 lines.append(f"| {task} | {LABELS[name]} | {cell['seed']} | {steps} of {budget} | {state} |")
     lines += [
         "",
-        f"Per run (mean ± SE over seeds; a running cell counts with its evaluations so far): the first evaluation, the "
-        f"latest (final where finished), the average over its evaluations, the mean and lowest of its last "
-        f"{LAST_EVALUATIONS} evaluations, and Q on dataset transitions at its latest evaluation.",
+        f"Per run: the finished runs (mean ± SE over their seeds), then each running one on its own row, at the step "
+        f"its checkpoint reached (never averaged with runs at another step): the first evaluation, the latest (final "
+        f"where finished), the average over its evaluations, the mean and lowest of its last {LAST_EVALUATIONS} "
+        f"evaluations, and Q on dataset transitions at its latest evaluation.",
         "",
-        f"| task | method | runs (running) | first evaluation | latest score | average | mean of the last {LAST_EVALUATIONS} "
+        f"| task | method | runs | first evaluation | latest score | average | mean of the last {LAST_EVALUATIONS} "
         f"| lowest of the last {LAST_EVALUATIONS} | latest Q |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for task in tasks:
         for name in methods:
-            group = [cell for cell in by_key.get((task, name), []) if cell["normalized_score"]]
-            running = sum(bool(cell.get("running")) for cell in group)
-            row = [
-                task,
-                LABELS[name],
-                f"{len(group)} ({running})",
-                *(format_runs(per_run(group, measure), n_seeds) for measure in (first, final, average)),
-                format_runs(per_run(group, average, last=LAST_EVALUATIONS), n_seeds),
-                format_runs(per_run(group, min, last=LAST_EVALUATIONS), n_seeds),
-                format_runs(per_run(group, final, "q_value"), n_seeds),
+            group = sorted((c for c in by_key.get((task, name), []) if c["normalized_score"]), key=lambda c: c["seed"])
+            finished_runs = [cell for cell in group if not cell.get("running")]
+            rows: list[tuple[str, list[Cell], Callable[[list[float]], str]]] = [
+                (f"{len(finished_runs)} finished", finished_runs, lambda values: format_runs(values, n_seeds))
             ]
-            lines.append("| " + " | ".join(row) + " |")
+            rows += [
+                (f"seed {cell['seed']}, running at {cell['timesteps'][-1]}", [cell], lambda values: f"{values[0]:.1f}")
+                for cell in group
+                if cell.get("running")
+            ]
+            for runs_label, runs, formatted in rows:
+                if not runs and len(rows) > 1:
+                    continue  # no finished run yet: the running ones' rows alone
+                row = [
+                    task,
+                    LABELS[name],
+                    runs_label,
+                    *(formatted(per_run(runs, measure)) for measure in (first, final, average)),
+                    formatted(per_run(runs, average, last=LAST_EVALUATIONS)),
+                    formatted(per_run(runs, min, last=LAST_EVALUATIONS)),
+                    formatted(per_run(runs, final, "q_value")),
+                ]
+                lines.append("| " + " | ".join(row) + " |")
     lines += [
         "",
         f"{LABELS[method]} - {LABELS[reference]} inside the same runs, paired by seed (the seeds where both runs reached "

@@ -71,14 +71,17 @@ def test_section_pairs_by_seed_at_the_steps_both_runs_reached() -> None:
     assert at_30k == at_100k == "+0.7 ± 1.8 (n = 3)"
     # 200K: MOORL's seed 2 has not reached it; 300K: the two finished pairs (-2 and +4: 1 ± 3)
     assert at_200k == "+1.0 ± 3.0 (n = 2)" and at_300k == "+1.0 ± 3.0 (n = 2) |"
-    # per run: 3 runs, 1 of them running; the first evaluation averages all three
-    per_run = next(line for line in lines if line.startswith("| cheetah | MOORL (K = 4) | 3 (1) |"))
-    assert per_run.split(" | ")[3] == "10.0 ± 5.8"
+    # per run: the two finished runs averaged (first evaluations 10 and 20, final 39 and 49), the running one alone
+    finished = next(line for line in lines if line.startswith("| cheetah | MOORL (K = 4) | 2 finished |"))
+    assert finished.split(" | ")[3:5] == ["15.0 ± 5.0 (2/3 seeds)", "44.0 ± 5.0 (2/3 seeds)"]
+    running = next(line for line in lines if line.startswith("| cheetah | MOORL (K = 4) | seed 2, running at 120000 |"))
+    assert running.split(" | ")[3:5] == ["0.0", "0.0"]
 
 
 def test_section_without_cells() -> None:
     lines = paper_budget.section_lines("Budget", ["cheetah"], ("moorl", "symmetric"), [0, 1, 2], [], 300_000)
     assert "0 of 6 cells finished" in "\n".join(lines) and lines[-1] == "| cheetah | — | — | — | — |"
+    assert "| cheetah | MOORL (K = 4) | 0 finished | missing | missing | missing | missing | missing | missing |" in lines
 
 
 def test_figure_with_running_and_shorter_runs(tmp_path: Any) -> None:
