@@ -3,10 +3,9 @@ Learning benchmark: does MOORL learn faster from offline + online data than SAC 
 
 A grid of (task, method, seed) cells. Each cell is one process that trains for the task's budget (the annealed meta
 step size follows ``meta_horizon``, or the run's length; a resumed cell goes on with ``reset_num_timesteps=False``),
-evaluated every ``eval_freq``
-steps with 10 deterministic episodes, scored D4RL-normalised against the dataset's reference scores. Each cell
-writes its own JSON file as soon as it ends; finished cells are skipped, so the grid can be spread over several
-sessions and machines.
+evaluated every ``eval_freq`` steps with 10 deterministic episodes, scored D4RL-normalised against the dataset's
+reference scores. Each cell writes its own JSON file as soon as it ends; finished cells are skipped, so the grid can
+be spread over several sessions and machines.
 
     python benchmarks/learning.py datasets            # build the tasks' datasets (teachers in ../shared/agents), pinned:
                                                       # the cells' reference scores, medium noise and sizes,

@@ -116,17 +116,15 @@ def section_lines(
         for name in methods:
             group = sorted((c for c in by_key.get((task, name), []) if c["normalized_score"]), key=lambda c: c["seed"])
             finished_runs = [cell for cell in group if not cell.get("running")]
-            rows: list[tuple[str, list[Cell], Callable[[list[float]], str]]] = [
-                (f"{len(finished_runs)} finished", finished_runs, lambda values: format_runs(values, n_seeds))
-            ]
-            rows += [
-                (f"seed {cell['seed']}, running at {cell['timesteps'][-1]}", [cell], lambda values: f"{values[0]:.1f}")
-                for cell in group
-                if cell.get("running")
-            ]
+            running_runs = [cell for cell in group if cell.get("running")]
+            rows: list[tuple[str, list[Cell], Callable[[list[float]], str]]] = []
+            if finished_runs or not running_runs:  # "0 finished" (missing) only where nothing runs either
+                rows.append((f"{len(finished_runs)} finished", finished_runs, lambda values: format_runs(values, n_seeds)))
+            for cell in running_runs:
+                rows.append(
+                    (f"seed {cell['seed']}, running at {cell['timesteps'][-1]}", [cell], lambda values: f"{values[0]:.1f}")
+                )
             for runs_label, runs, formatted in rows:
-                if not runs and len(rows) > 1:
-                    continue  # no finished run yet: the running ones' rows alone
                 row = [
                     task,
                     LABELS[name],
