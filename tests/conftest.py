@@ -1,6 +1,11 @@
 """Shared test fixtures: tiny environments and tiny Minari datasets written with Minari's own writer."""
 
 import os
+
+# The suite runs on the CPU, as CI does: its bit-identical checks (resumed runs, seeds) assume one deterministic device.
+# CUDA starts lazily, so this holds for the tests and the processes they start; name a GPU here to run on it.
+os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
+
 from collections.abc import Callable, Iterator
 from typing import Any
 

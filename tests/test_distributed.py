@@ -144,11 +144,13 @@ def test_killed_worker_trial_is_failed_and_run_again(pendulum_dataset, postgres_
     # The trial to kill must still be running when the signal arrives, on any machine: its budget (10M steps, days
     # of training) is out of reach, so the test does not hang on a race between the kill and the trial's end (#36)
     victim = _worker(postgres_url, "killed", str(tmp_path), 1, *budget, "-n", "10000000")  # the last -n counts
-    storage = create_storage(postgres_url, heartbeat_interval=1)
-    running = _wait_for_running_trial(storage, "killed", victim)
-    killed_trial = running.number
-    victim.send_signal(signal.SIGKILL)
-    victim.wait(timeout=60)
+    try:
+        storage = create_storage(postgres_url, heartbeat_interval=1)
+        running = _wait_for_running_trial(storage, "killed", victim)
+        killed_trial = running.number
+    finally:  # killed whatever happens: a failed wait would leave its 10M-step trial running after the test
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(timeout=60)
 
     survivor = _worker(postgres_url, "killed", str(tmp_path), 2, *budget)
     _finish(survivor)

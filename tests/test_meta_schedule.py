@@ -12,6 +12,14 @@ SMALL = dict(batch_size=8, learning_starts=10, policy_kwargs=dict(net_arch=[16])
 N = 30
 
 
+def _raise_zero_step_warning() -> None:
+    """Inside ``warnings.catch_warnings()``: MOORL's zero-step warning raises; other libraries' warnings do not.
+
+    CI installs the newest allowed dependencies, whose own warnings (deprecations, ...) are not this module's subject.
+    """
+    warnings.filterwarnings("error", message="MOORL's meta step size is 0", category=UserWarning)
+
+
 MetaSteps = dict[int, list[tuple[int, float]]]
 
 
@@ -63,7 +71,7 @@ def test_chunked_learn_follows_one_schedule(pendulum_dataset, meta_steps):
     chunked = _model(pendulum_dataset, meta_horizon=3 * N)
     chunked.learn(N)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no zero-step warning: the run is inside its horizon
+        _raise_zero_step_warning()  # no zero-step warning: the run is inside its horizon
         chunked.learn(N, reset_num_timesteps=False)
         chunked.learn(N, reset_num_timesteps=False)
     assert chunked.num_timesteps == 3 * N
@@ -118,7 +126,7 @@ def test_train_after_learn_warns_when_the_step_is_zero(pendulum_dataset):
     # a longer horizon: train() outside learn() takes the step of the current num_timesteps, 1 - N / (10 N)
     model.meta_horizon = 10 * N
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        _raise_zero_step_warning()
         model.train(gradient_steps=1, batch_size=8)
     assert model.meta_optimizer is not None and model.meta_optimizer.param_groups[0]["lr"] == pytest.approx(0.9)
     assert any(not th.equal(a, b) for a, b in zip(before, _meta_weights(model), strict=True))
@@ -139,7 +147,7 @@ def test_a_continuation_past_the_default_horizon_makes_the_run_longer(pendulum_d
     assert model.meta_step_horizon == N and meta_steps[id(model)][-1] == (N, 0.0)
     before = _meta_weights(model)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no zero-step warning: the run is longer now
+        _raise_zero_step_warning()  # no zero-step warning: the run is longer now
         model.learn(N, reset_num_timesteps=False)
     assert model.meta_horizon is None and model.meta_step_horizon == 2 * N
     continued = meta_steps[id(model)][N - 10 :]
@@ -211,5 +219,5 @@ def test_the_zero_step_warning_names_what_still_moves(pendulum_dataset):
     assert all(th.equal(a, b) for a, b in zip(critic_before, critic.parameters(), strict=True))
     assert any(not th.equal(a, b) for a, b in zip(actor_before, actor.parameters(), strict=True))
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # said once, until the next learn() call
+        _raise_zero_step_warning()  # said once, until the next learn() call
         model.train(gradient_steps=1, batch_size=8)
