@@ -3,7 +3,7 @@
 import os
 
 # The suite runs on the CPU, as CI does: its bit-identical checks (resumed runs, seeds) assume one deterministic device.
-# CUDA starts lazily, so this holds for the tests and the processes they start; name a GPU here to run on it.
+# CUDA starts lazily, so this holds for the tests and the processes they start; set CUDA_VISIBLE_DEVICES to use a GPU.
 os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
 
 from collections.abc import Callable, Iterator

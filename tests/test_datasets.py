@@ -525,15 +525,14 @@ def test_info_of_a_missing_dataset_names_the_ways_to_get_it(capsys):
     assert "minari download test/nowhere/missing-v0" in capsys.readouterr().err
 
 
-# The variables scripts/build_datasets.sh reads: a test names those it needs, none leaks in from the caller's shell
-BUILD_SCRIPT_VARIABLES = (
-    "AGENTS_DIR TEACHER STEPS REPLAY_STEPS REPLAY_CHECKPOINTS MAZE_STEPS SMALL_STEPS SEED DATASETS LEVELS OVERWRITE "
-    "PYTHON EXTRA_ARGS PINS ONLY SKIP"
-).split()
+BUILD_SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "build_datasets.sh"
 
 
 def _script_environment() -> dict[str, str]:
-    return {key: value for key, value in os.environ.items() if key not in BUILD_SCRIPT_VARIABLES}
+    """The caller's environment without the settings the build script reads (its ``NAME="${NAME:-default}"`` lines):
+    a test names those it needs, and none leaks in from the caller's shell."""
+    settings = set(re.findall(r'^(\w+)="\$\{\1:-', BUILD_SCRIPT.read_text(), flags=re.MULTILINE))
+    return {key: value for key, value in os.environ.items() if key not in settings}
 
 
 @pytest.mark.slow
@@ -541,27 +540,27 @@ def test_build_script_applies_pins(sac_pendulum, tmp_path):
     """build_datasets.sh gives a dataset its PINS entry's arguments (the learning benchmark's reference scores)."""
     pins = tmp_path / "pins.json"
     pins.write_text(json.dumps({"local/pendulum/expert-v0": {"ref_min_score": -1500.25, "ref_max_score": -140.125}}))
-    script = Path(__file__).resolve().parents[1] / "scripts" / "build_datasets.sh"
     settings = dict(DATASETS="pendulum", SMALL_STEPS="200", AGENTS_DIR=os.path.dirname(sac_pendulum), PINS=str(pins))
     env = {**_script_environment(), **settings, "PYTHON": sys.executable, "EXTRA_ARGS": "--no-progress --quiet"}
-    subprocess.run(["bash", str(script)], env=env, check=True, capture_output=True)
+    subprocess.run(["bash", str(BUILD_SCRIPT)], env=env, check=True, capture_output=True)
     metadata = minari.load_dataset("local/pendulum/expert-v0").storage.metadata
     assert (metadata["ref_min_score"], metadata["ref_max_score"]) == (-1500.25, -140.125)
     pins.write_text("{not json")  # a broken PINS file stops the build instead of building without its pins
-    build = subprocess.run(["bash", str(script)], env={**env, "OVERWRITE": "1"}, capture_output=True, text=True)
+    build = subprocess.run(["bash", str(BUILD_SCRIPT)], env={**env, "OVERWRITE": "1"}, capture_output=True, text=True)
     assert build.returncode != 0 and "JSONDecodeError" in build.stderr
 
 
 @pytest.mark.slow
 def test_build_script_builds_only_the_named_datasets(sac_pendulum):
     """ONLY names the datasets to build: the others are left as they are, and their teachers are not needed."""
-    script = Path(__file__).resolve().parents[1] / "scripts" / "build_datasets.sh"
     # no MountainCar teacher in AGENTS_DIR: the build fails if it reaches MountainCar
     settings = dict(DATASETS="pendulum mountaincar", SMALL_STEPS="200", AGENTS_DIR=os.path.dirname(sac_pendulum))
     env = {**_script_environment(), **settings, "PYTHON": sys.executable, "EXTRA_ARGS": "--no-progress --quiet"}
-    subprocess.run(["bash", str(script)], env={**env, "ONLY": "local/pendulum/expert-v0"}, check=True, capture_output=True)
+    subprocess.run(
+        ["bash", str(BUILD_SCRIPT)], env={**env, "ONLY": "local/pendulum/expert-v0"}, check=True, capture_output=True
+    )
     assert set(minari.list_local_datasets()) == {"local/pendulum/expert-v0"}
-    build = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True)
+    build = subprocess.run(["bash", str(BUILD_SCRIPT)], env=env, capture_output=True, text=True)
     assert build.returncode != 0 and "sac_MountainCarContinuous.zip not found" in build.stderr
 
 
