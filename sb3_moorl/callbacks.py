@@ -69,7 +69,7 @@ class NormalizedScoreEvalCallback(EvalCallback):
         success_key: str = "success",
     ):
         if isinstance(callback_on_new_best, (int, float)) or isinstance(callback_after_eval, (int, float)):
-            # The reference scores were its 2nd and 3rd positional arguments until 0.1.0a0: name the change
+            # The reference scores were its 2nd and 3rd positional arguments in earlier, unreleased versions: name the change
             raise TypeError(
                 "NormalizedScoreEvalCallback takes EvalCallback's positional arguments: pass the reference scores by "
                 "keyword (ref_min_score=..., ref_max_score=...)."

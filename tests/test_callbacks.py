@@ -115,6 +115,9 @@ def test_reference_scores_from_dataset():
     write_dataset("test/norefs-v0", [episode], None, **spaces)
     with pytest.raises(ValueError, match="no reference scores"):
         NormalizedScoreEvalCallback(CountingEnv(), dataset="test/norefs-v0")
+    missing = r"'local/missing/data-v0' is not in the local Minari store .*MINARI_DATASETS_PATH"
+    with pytest.raises(FileNotFoundError, match=missing):
+        NormalizedScoreEvalCallback(CountingEnv(), dataset="local/missing/data-v0")  # not Minari's download=True
     with pytest.raises(ValueError, match="needs ref_min_score"):
         NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=0.0)
     with pytest.raises(ValueError, match="not both"):

@@ -30,7 +30,7 @@ from sb3_moorl.datasets import (
     dataset_from_replay_buffer,
     get_reference_scores,
 )
-from sb3_moorl.datasets.__main__ import main
+from sb3_moorl.datasets.__main__ import build_parser, main
 from sb3_moorl.offline import OfflineBuffer
 
 
@@ -312,11 +312,24 @@ def test_a_reset_without_a_done_cuts_the_episode():
     assert collection["split_episodes"] == [0] and collection["cut_episodes"] == [0, 1]
 
 
-def test_images_are_put_back_channel_last():
+def test_images_are_put_back_channel_last_and_kept_exact_by_default():
     model, recorders = _collect(IMAGE, 25, buffer_size=100)
     assert model.replay_buffer.observations.shape[2:] == (3, 36, 36)  # VecTransposeImage's
-    dataset_from_replay_buffer(model.replay_buffer, IMAGE, "test/image/buffer-v0", jpeg_encoding=False, verbose=0)
+    dataset_from_replay_buffer(model.replay_buffer, IMAGE, "test/image/buffer-v0", verbose=0)  # no JPEG: the user's data
     _assert_same_episodes("test/image/buffer-v0", _recorded(recorders))
+    assert minari.load_dataset("test/image/buffer-v0").storage.metadata["jpeg_encoding"] is False
+
+
+def test_jpeg_is_opt_in_for_a_conversion_and_opt_out_for_a_collection():
+    parser = build_parser()
+    convert = ["from-replay-buffer", "buffer.pkl", "--env", "Pendulum-v1", "--id", "test/pendulum/buffer-v0"]
+    collect = ["collect", "--env", "Pendulum-v1"]
+    assert parser.parse_args(convert).jpeg_encoding is False
+    assert parser.parse_args([*convert, "--jpeg"]).jpeg_encoding is True
+    assert parser.parse_args(collect).jpeg_encoding is True  # Minari's default for new data
+    assert parser.parse_args([*collect, "--no-jpeg"]).jpeg_encoding is False
+    with pytest.raises(SystemExit):
+        parser.parse_args([*convert, "--no-jpeg"])
 
 
 def test_a_buffer_filled_by_hand_with_raw_actions():

@@ -85,6 +85,8 @@ def test_env_required_without_dataset():
 def test_dataset_type_error():
     with pytest.raises(TypeError, match="offline_dataset must be a Minari dataset id"):
         MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=42)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match=r"third positional argument, where SAC has learning_rate: pass SAC's arguments"):
+        MOORL("MlpPolicy", "Pendulum-v1", 1e-3)  # type: ignore[arg-type]  # SAC's positional learning rate
 
 
 def test_missing_dataset_error_at_learn():

@@ -1,6 +1,8 @@
 """Golden tests: the update rules on tiny fixed tensors against values computed by hand."""
 
+import inspect
 import math
+import warnings
 from typing import Any
 
 import pytest
@@ -196,6 +198,15 @@ def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, 
         assert not th.allclose(model.log_ent_coef, th.zeros(1))
 
 
+def test_sac_arguments_keep_their_names_and_defaults():
+    """Every SAC argument, with SAC's default value (``target_entropy="auto"`` means the paper's ``-dim(A) / 2`` here,
+    test_entropy_defaults_are_the_papers); by keyword, since ``offline_dataset`` is the third positional argument."""
+    sac = inspect.signature(SAC.__init__).parameters
+    moorl = inspect.signature(MOORL.__init__).parameters
+    assert {name: moorl[name].default for name in sac} == {name: sac[name].default for name in sac}
+    assert list(moorl)[:4] == ["self", "policy", "env", "offline_dataset"]
+
+
 def test_entropy_defaults_are_the_papers():
     """Target entropy 'auto' is the paper's -dim(A) / 2 (SAC: -dim(A)); the temperature starts at 1.0, or as set."""
     model = MOORL("MlpPolicy", "MountainCarContinuous-v0", buffer_size=10, policy_kwargs=dict(net_arch=[8]))
@@ -366,6 +377,36 @@ def test_meta_optimizer_takes_the_users_flags(pendulum_dataset, meta_optimizer_c
 def test_meta_optimizer_lr_is_refused(pendulum_dataset):
     with pytest.raises(ValueError, match="meta_learning_rate"):
         MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, meta_optimizer_kwargs={"lr": 0.1})
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"meta_optimizer_class": "torch.optim.Adam"}, r"meta_optimizer_class must be a torch optimizer class, e\.g\. th"),
+        ({"meta_optimizer_class": th.nn.Linear}, r"meta_optimizer_class must be a torch optimizer class"),
+        ({"meta_learning_rate": "lin_1.0"}, r"meta_learning_rate must be a number or a schedule .* LinearSchedule"),
+    ],
+)
+def test_the_yaml_string_forms_are_refused_in_python(options, message):
+    """RL Zoo's YAML turns these strings into objects (test_zoo.py::test_constructor_hyperparams); Python takes objects."""
+    with pytest.raises(TypeError, match=message):
+        MOORL("MlpPolicy", "Pendulum-v1", **options)
+
+
+def test_arguments_the_others_make_ineffective_are_warned_of(pendulum_dataset):
+    with pytest.warns(UserWarning, match=r"ent_coef_learning_rate=0.001 has no effect with a fixed ent_coef=0.1"):
+        MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, ent_coef=0.1, ent_coef_learning_rate=1e-3)
+    with pytest.warns(UserWarning, match=r"sampling_mode='symmetric' and offline_ratio=0.5 have no effect while the model"):
+        MOORL("MlpPolicy", "Pendulum-v1", meta_update=False, sampling_mode="symmetric")  # the dataset forgotten
+    with pytest.warns(UserWarning, match=r"offline_ratio=0.25 have no effect"):
+        MOORL("MlpPolicy", "Pendulum-v1", offline_ratio=0.25)
+    with warnings.catch_warnings():
+        # The same settings where they take effect, and the defaults: no such warning (only ours are errors: a
+        # dependency's own warnings must not fail the test)
+        warnings.filterwarnings("error", message=r".* ha(s|ve) no effect")
+        MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, ent_coef="auto_0.1", ent_coef_learning_rate=1e-3)
+        MOORL("MlpPolicy", "Pendulum-v1", pendulum_dataset, sampling_mode="symmetric", offline_ratio=0.25)
+        MOORL("MlpPolicy", "Pendulum-v1", meta_update=False)
 
 
 @pytest.mark.parametrize("target_update_source", ["inner", "meta"])

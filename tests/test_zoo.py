@@ -456,6 +456,18 @@ def test_optimize_two_trials(pendulum_dataset, tmp_path):
     assert model.inner_steps == trained["inner_steps"] and model.batch_size == 2 ** trained["batch_size_pow"]
 
 
+def test_the_search_refuses_another_meta_optimizer(pendulum_dataset, tmp_path):
+    """The sampler's meta step is SGD's interpolation fraction: Adam would take 0.05 to 1 as its learning rate."""
+    conf = tmp_path / "adam.yml"
+    entry = {"policy": "MlpPolicy", "n_timesteps": 100, "meta_optimizer_class": "torch.optim.Adam"}
+    conf.write_text(yaml.safe_dump({"Pendulum-v1": entry}))
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    args = ["--dataset", "test/pendulum/random-v0", *OPTIMIZE, "--storage", storage, "--study-name", "adam"]
+    with pytest.raises(ValueError, match=r"sets meta_optimizer_class: Adam, which would take those values as its"):
+        run_train([*args, "-conf", str(conf), "-f", str(tmp_path), *QUICK])
+    assert optuna.get_all_study_names(storage) == []  # refused before any trial
+
+
 def test_a_database_storage_needs_a_study_name(pendulum_dataset, tmp_path):
     storage = f"sqlite:///{tmp_path / 'study.db'}"
     with pytest.raises(ValueError, match=r"needs --study-name: the workers of a search share a study by its name"):

@@ -48,10 +48,27 @@ def _float_list(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from e
 
 
-def _add_output_arguments(group: argparse._ArgumentGroup, progress: bool) -> None:
-    """The options of a command that writes a dataset (``collect``, ``from-replay-buffer``)."""
+def _add_output_arguments(group: argparse._ArgumentGroup, progress: bool, lossless: bool) -> None:
+    """
+    The options of a command that writes a dataset (``collect``, ``from-replay-buffer``).
+
+    :param group: Where the options go
+    :param progress: Add ``--no-progress``
+    :param lossless: Store image observations exact unless ``--jpeg`` is given (a conversion of the user's own data);
+        otherwise JPEG-encode them unless ``--no-jpeg`` is given (Minari's default, for newly collected data)
+    """
     group.add_argument("--overwrite", action="store_true", help="replace an existing dataset with the same id")
-    group.add_argument("--no-jpeg", action="store_true", help="store image observations raw (no JPEG encoding)")
+    if lossless:
+        group.add_argument(
+            "--jpeg", dest="jpeg_encoding", action="store_true", help="JPEG-encode image observations (lossy, smaller)"
+        )
+    else:
+        group.add_argument(
+            "--no-jpeg",
+            dest="jpeg_encoding",
+            action="store_false",
+            help="store image observations raw (default: JPEG-encoded, Minari's default, lossy)",
+        )
     group.add_argument("--author", default=None)
     group.add_argument("--code-permalink", default=None)
     group.add_argument("--description", default=None, help="text prepended to the generated description")
@@ -66,7 +83,7 @@ def _output_options(args: argparse.Namespace) -> dict[str, Any]:
         "description": args.description,
         "author": args.author,
         "code_permalink": args.code_permalink,
-        "jpeg_encoding": not args.no_jpeg,
+        "jpeg_encoding": args.jpeg_encoding,
         "overwrite": args.overwrite,
         "verbose": 0 if args.quiet else 1,
     }
@@ -157,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--ref-episodes", type=int, default=10, help="episodes to measure the expert (default: 10)")
     ref.add_argument("--ref-random-episodes", type=int, default=100, help="episodes to measure random (default: 100)")
     ref.add_argument("--ref-seed", type=int, default=REF_SEED, help=f"seed of the measurements (default: {REF_SEED})")
-    _add_output_arguments(collect.add_argument_group("output"), progress=True)
+    _add_output_arguments(collect.add_argument_group("output"), progress=True, lossless=False)
 
     combine = commands.add_parser("combine", help="concatenate datasets (e.g. medium + expert = medium-expert)")
     combine.add_argument("sources", nargs="+", help="ids of the datasets to concatenate, in order")
@@ -200,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     buffer_ref.add_argument("--ref-max-score", type=float, default=None, help="expert return")
     buffer_ref.add_argument("--ref-random-episodes", type=int, default=100, help="episodes to measure random (default: 100)")
     buffer_ref.add_argument("--ref-seed", type=int, default=REF_SEED, help=f"seed of the measurement (default: {REF_SEED})")
-    _add_output_arguments(buffer.add_argument_group("output"), progress=False)
+    _add_output_arguments(buffer.add_argument_group("output"), progress=False, lossless=True)
 
     info = commands.add_parser("info", help="print a dataset's summary (returns, normalised score, size)")
     info.add_argument("dataset_ids", nargs="+", help="local dataset ids")

@@ -362,7 +362,7 @@ def dataset_from_replay_buffer(
     description: str | None = None,
     author: str | None = None,
     code_permalink: str | None = None,
-    jpeg_encoding: bool = True,
+    jpeg_encoding: bool = False,
     overwrite: bool = False,
     verbose: int = 1,
 ) -> minari.MinariDataset:
@@ -388,7 +388,8 @@ def dataset_from_replay_buffer(
     :param description: Text prepended to the generated description
     :param author: Author stored in the metadata
     :param code_permalink: Code link stored in the metadata
-    :param jpeg_encoding: JPEG-encode image observations (lossy); False stores them exact
+    :param jpeg_encoding: JPEG-encode image observations (lossy, Minari's default for new data); by default they are
+        stored exact, since a conversion must not change the user's data
     :param overwrite: Replace an existing dataset with the same id
     :param verbose: 0: silent, 1: print the summary
     :return: The new dataset

@@ -62,10 +62,10 @@ def get_reference_scores(dataset: minari.MinariDataset | str) -> tuple[float, fl
     :param dataset: A Minari dataset or a local dataset id
     :return: ``(ref_min_score, ref_max_score)``
     """
-    import minari
+    from sb3_moorl.offline.loading import load_minari_dataset
 
     if isinstance(dataset, str):
-        dataset = minari.load_dataset(dataset)
+        dataset = load_minari_dataset(dataset)  # an id not on disk: the error says how to get it
     scores = read_reference_scores(dataset)
     if scores is None:
         raise ValueError(f"Dataset {dataset.id!r} has no reference scores (ref_min_score / ref_max_score in its metadata)")

@@ -1,8 +1,10 @@
 """MOORL's constructor arguments: the values they take, their checks, and the string options turned into numbers."""
 
+import warnings
 from typing import Any, Literal
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 
@@ -31,6 +33,11 @@ CHECKED_ARGUMENTS = (
     "offline_ratio",
     "reward_shift",
     "meta_optimizer_kwargs",
+    "meta_optimizer_class",
+    "meta_learning_rate",
+    "ent_coef",
+    "ent_coef_learning_rate",
+    "offline_dataset_id",
 )
 
 
@@ -45,9 +52,15 @@ def check_arguments(
     n_step_settings: tuple[int, float],
     reward_shift: float,
     meta_optimizer_kwargs: dict[str, Any],
+    meta_optimizer_class: Any,
+    meta_learning_rate: Any,
+    ent_coef: str | float,
+    ent_coef_learning_rate: Any,
+    offline_dataset_id: str | None,
 ) -> None:
     """
-    Raise a ``ValueError`` that names the accepted values for an argument outside them.
+    Raise a ``ValueError`` (a ``TypeError`` for a wrong type) that names the accepted values for an argument outside
+    them, and warn of an argument that the other arguments make ineffective.
 
     :param n_step_settings: ``n_steps`` and gamma of the returns the online buffer computes (SB3 ignores ``n_steps``
         beside a custom ``replay_buffer_class``)
@@ -67,10 +80,40 @@ def check_arguments(
     n_steps, gamma = n_step_settings
     if n_steps > 1 and reward_shift != 0.0 and gamma == 1.0:
         raise ValueError(N_STEP_SHIFT_ERROR)
+    if not (isinstance(meta_optimizer_class, type) and issubclass(meta_optimizer_class, th.optim.Optimizer)):
+        # The YAML's string form (`meta_optimizer_class: torch.optim.Adam`) is turned into the class by the zoo only
+        raise TypeError(
+            f"meta_optimizer_class must be a torch optimizer class, e.g. th.optim.Adam, got {meta_optimizer_class!r}. "
+            "The string form ('torch.optim.Adam') is for RL Zoo's YAML files."
+        )
+    is_number = isinstance(meta_learning_rate, (int, float)) and not isinstance(meta_learning_rate, bool)
+    if not (is_number or callable(meta_learning_rate)):
+        # The YAML's `lin_<start>` is turned into LinearSchedule(start, 0, 1) by the zoo only
+        raise TypeError(
+            f"meta_learning_rate must be a number or a schedule (a function of the progress remaining, e.g. "
+            f"LinearSchedule(1.0, 0.0, 1.0) for the default anneal), got {meta_learning_rate!r}. The string form "
+            "('lin_1.0') is for RL Zoo's YAML files."
+        )
     if "lr" in meta_optimizer_kwargs:
         raise ValueError(
             "meta_optimizer_kwargs must not set 'lr': the meta step size is `meta_learning_rate` (a number or a "
             "schedule of the run's progress)."
+        )
+    if ent_coef_learning_rate is not None and not (isinstance(ent_coef, str) and ent_coef.startswith("auto")):
+        warnings.warn(
+            f"ent_coef_learning_rate={ent_coef_learning_rate!r} has no effect with a fixed ent_coef={ent_coef!r}: "
+            "only a learned temperature (ent_coef='auto' or 'auto_<initial value>') has an optimizer.",
+            UserWarning,
+            stacklevel=5,  # the caller of MOORL(...) or MOORL.load(...)
+        )
+    if offline_dataset_id is None and (sampling_mode != "pick_buffer" or offline_ratio != 0.5):
+        # Without a dataset every batch is online (OfflineDatasetMixin._sample_batches): SAC's sampling
+        warnings.warn(
+            f"sampling_mode={sampling_mode!r} and offline_ratio={offline_ratio} have no effect while the model has "
+            "no offline dataset: every batch comes from the online buffer. Pass offline_dataset=... (or attach one "
+            "with set_offline_dataset) to mix offline and online data.",
+            UserWarning,
+            stacklevel=5,  # the caller of MOORL(...) or MOORL.load(...)
         )
 
 

@@ -103,7 +103,8 @@ class OfflineDatasetMixin(_Algorithm):
             return dataset_id
         raise TypeError(
             "offline_dataset must be a Minari dataset id (str), a MinariDataset or None, "
-            f"not {type(offline_dataset).__name__}."
+            f"not {type(offline_dataset).__name__}. It is MOORL's third positional argument, where SAC has "
+            "learning_rate: pass SAC's arguments by keyword (learning_rate=...)."
         )
 
     def _get_offline_dataset(self) -> MinariDataset:

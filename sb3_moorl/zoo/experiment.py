@@ -4,6 +4,7 @@ import os
 from typing import Any, cast
 
 import optuna
+import torch as th
 import yaml
 from huggingface_sb3 import EnvironmentName
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
@@ -199,6 +200,16 @@ class MOORLExperimentManager(ExperimentManager):
         super().learn(cast(BaseAlgorithm, _ContinuedTraining(model)))
 
     def hyperparameters_optimization(self) -> None:
+        meta_optimizer_class = self._hyperparams.get("meta_optimizer_class", th.optim.SGD)
+        if meta_optimizer_class is not th.optim.SGD:
+            # sample_moorl_params samples Reptile's interpolation fraction, which another optimizer would take as
+            # its learning rate (0.05 to 1 for Adam)
+            raise ValueError(
+                f"The search samples the meta step for the default SGD meta-optimizer (Reptile's interpolation, "
+                f"meta_lr_start in [0.05, 1]), but the entry sets meta_optimizer_class: {meta_optimizer_class.__name__}, "
+                "which would take those values as its learning rate. Search with the entry's meta_optimizer_class "
+                "removed, or tune that optimizer's meta_learning_rate by hand (without -optimize)."
+            )
         if not is_rdb_url(self.storage):
             super().hyperparameters_optimization()
             return
