@@ -14,6 +14,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import ConstantSchedule
 
 from sb3_moorl import MOORL
+from sb3_moorl.moorl.arguments import DEFAULT_OFFLINE_RATIO, DEFAULT_SAMPLING_MODE
 from sb3_moorl.moorl.updates import copy_parameters, reptile_update, soft_bellman_target, soft_update, squashed_gaussian_sample
 from sb3_moorl.zoo.hyperparams import constructor_hyperparams
 
@@ -205,6 +206,7 @@ def test_sac_arguments_keep_their_names_and_defaults():
     moorl = inspect.signature(MOORL.__init__).parameters
     assert {name: moorl[name].default for name in sac} == {name: sac[name].default for name in sac}
     assert list(moorl)[:4] == ["self", "policy", "env", "offline_dataset"]
+    assert (moorl["sampling_mode"].default, moorl["offline_ratio"].default) == (DEFAULT_SAMPLING_MODE, DEFAULT_OFFLINE_RATIO)
 
 
 def test_entropy_defaults_are_the_papers():

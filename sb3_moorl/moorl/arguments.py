@@ -14,6 +14,9 @@ SamplingMode = Literal["pick_buffer", "symmetric", "offline_then_online"]
 SAMPLING_MODES = ("pick_buffer", "symmetric", "offline_then_online")
 TargetUpdateSource = Literal["inner", "meta"]
 MetaUpdateNetworks = Literal["actor_critic", "critic", "actor"]
+# MOORL.__init__'s defaults, which the checks compare with (tests/test_updates.py pins them to the signature)
+DEFAULT_SAMPLING_MODE: SamplingMode = "pick_buffer"
+DEFAULT_OFFLINE_RATIO = 0.5
 
 
 class NStepDictObservationError(ValueError, AssertionError):
@@ -106,7 +109,7 @@ def check_arguments(
             UserWarning,
             stacklevel=5,  # the caller of MOORL(...) or MOORL.load(...)
         )
-    if offline_dataset_id is None and (sampling_mode != "pick_buffer" or offline_ratio != 0.5):
+    if offline_dataset_id is None and (sampling_mode != DEFAULT_SAMPLING_MODE or offline_ratio != DEFAULT_OFFLINE_RATIO):
         # Without a dataset every batch is online (OfflineDatasetMixin._sample_batches): SAC's sampling
         warnings.warn(
             f"sampling_mode={sampling_mode!r} and offline_ratio={offline_ratio} have no effect while the model has "

@@ -21,6 +21,7 @@ from sb3_moorl.zoo.distributed import (
     worker_name,
 )
 from sb3_moorl.zoo.hyperparams import DatasetInfo, constructor_hyperparams
+from sb3_moorl.zoo.hyperparams_opt import META_LR_START_RANGE
 from sb3_moorl.zoo.utils import patched
 
 RUN_SEPARATOR = "__"
@@ -204,9 +205,10 @@ class MOORLExperimentManager(ExperimentManager):
         if meta_optimizer_class is not th.optim.SGD:
             # sample_moorl_params samples Reptile's interpolation fraction, which another optimizer would take as
             # its learning rate (0.05 to 1 for Adam)
+            name = meta_optimizer_class.__name__
             raise ValueError(
-                f"The search samples the meta step for the default SGD meta-optimizer (Reptile's interpolation, "
-                f"meta_lr_start in [0.05, 1]), but the entry sets meta_optimizer_class: {meta_optimizer_class.__name__}, "
+                "The search samples the meta step for the default SGD meta-optimizer (Reptile's interpolation, "
+                f"meta_lr_start in {list(META_LR_START_RANGE)}), but the entry sets meta_optimizer_class: {name}, "
                 "which would take those values as its learning rate. Search with the entry's meta_optimizer_class "
                 "removed, or tune that optimizer's meta_learning_rate by hand (without -optimize)."
             )

@@ -5,6 +5,8 @@ from typing import Any
 import optuna
 from stable_baselines3.common.utils import LinearSchedule
 
+# Reptile's interpolation fraction at the start of its anneal, for the default SGD meta-optimizer
+META_LR_START_RANGE = (0.05, 1.0)
 # Same names and sizes as RL Zoo's off-policy samplers; "medium" is the paper's 2 x 256
 NET_ARCHS: dict[str, list[int]] = {
     "small": [64, 64],
@@ -49,7 +51,7 @@ def sample_moorl_params(trial: optuna.Trial, n_actions: int, n_envs: int, additi
     """
     inner_steps = trial.suggest_int("inner_steps", 1, 8)
     learning_rate = trial.suggest_float("learning_rate", 1e-5, 2e-3, log=True)
-    meta_lr_start = trial.suggest_float("meta_lr_start", 0.05, 1.0)
+    meta_lr_start = trial.suggest_float("meta_lr_start", *META_LR_START_RANGE)
     # From 2**5 = 32 to 2**9 = 512: each meta-iteration costs K batches
     batch_size_pow = trial.suggest_int("batch_size_pow", 5, 9)
     tau = trial.suggest_float("tau", 0.001, 0.05, log=True)
