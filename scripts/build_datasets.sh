@@ -32,7 +32,7 @@
 #
 # Runtime on one CPU core (torch with 1 thread): about 4 min in all with STEPS=MAZE_STEPS=10000 and
 # SMALL_STEPS=2000 (measured, without medium-replay); at the defaults, 515 s for the 16 datasets of
-# `benchmarks/learning.py datasets` (measured before its 1M halfcheetah-random pin, which adds about 14 min:
+# `benchmarks/learning.py datasets` (measured before its 1M halfcheetah-random pin, which adds 3 to 14 min:
 # benchmarks/results/datasets.md), plus medium-replay: a training
 # run per environment (SB3's SAC at its defaults, issue #37) until it reaches the medium level, about 1 to 2 hours
 # each (estimated; D4RL's buffers hold 402K / 202K / 302K transitions). The old MOORL-based recipe took 74 min for

@@ -175,19 +175,22 @@ def test_float64_beyond_float32_range_is_an_error(make_dataset, counter_episodes
     assert th.isfinite(buffer.observations).all() and th.isfinite(buffer.rewards).all()  # type: ignore[arg-type]
 
 
-def _hand_made_counter_dataset(dataset_id: str, episodes: list[dict]) -> minari.MinariDataset:
-    """Episodes written with Minari's own buffers, unchecked (the project's writer refuses malformed episodes)."""
-    env = CounterEnv()
+def _hand_made_dataset(
+    dataset_id: str, episodes: list[dict], observation_space: spaces.Space, action_space: spaces.Space
+) -> minari.MinariDataset:
+    """Episodes in any spaces, written with Minari's own buffers, unchecked (the project's writer refuses bad ones)."""
     buffers = [EpisodeBuffer(id=i, **episode) for i, episode in enumerate(episodes)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Minari's reminders of unset metadata
         return minari.create_dataset_from_buffers(
-            dataset_id,
-            buffers,
-            observation_space=env.observation_space,
-            action_space=env.action_space,
-            data_format="hdf5",
+            dataset_id, buffers, observation_space=observation_space, action_space=action_space, data_format="hdf5"
         )
+
+
+def _hand_made_counter_dataset(dataset_id: str, episodes: list[dict]) -> minari.MinariDataset:
+    """Counter episodes written with Minari's own buffers, unchecked."""
+    env = CounterEnv()
+    return _hand_made_dataset(dataset_id, episodes, env.observation_space, env.action_space)
 
 
 def test_termination_before_the_last_step_warns_and_is_kept(counter_episodes):
@@ -285,4 +288,89 @@ def test_metadata_step_count_that_disagrees_with_the_episodes(make_dataset, coun
     else:
         said = f"holds {n_steps} steps, its metadata says {n_steps + 1}"
     with pytest.raises(ValueError, match=rf"'{dataset_id}' {said}\. Its files disagree.*minari download {dataset_id}"):
+        OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+
+
+def _integer_episodes(rows: list[list[int]], dtype: type) -> list[dict]:
+    n_steps = len(rows) - 1
+    return [
+        {
+            "observations": np.asarray(rows, dtype=dtype),
+            "actions": np.zeros((n_steps, 1), dtype=np.float32),
+            "rewards": np.zeros(n_steps),
+            "terminations": np.zeros(n_steps, dtype=bool),
+            "truncations": np.eye(1, n_steps, n_steps - 1, dtype=bool)[0],
+        }
+    ]
+
+
+def test_integers_the_environments_dtype_cannot_hold_are_an_error_not_wrapped():
+    """uint16 data in a uint8 space: 300 would be stored as 44 (300 mod 256); refused with the count, never wrapped."""
+    env_space = spaces.Box(0, 255, shape=(4,), dtype=np.uint8)
+    action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+    wide_space = spaces.Box(0, 65535, shape=(4,), dtype=np.uint16)
+    rows = [[300, 256, 1000, 7], [1, 2, 3, 4], [0, 255, 65535, 9]]
+    dataset = _hand_made_dataset("test/integers/wide-v0", _integer_episodes(rows, np.uint16), wide_space, action_space)
+    with pytest.raises(ValueError, match=r"episode 0: 4 values in observations outside uint8's range \[0, 255\].*wrap"):
+        OfflineBuffer.from_minari(dataset, env_space, action_space)
+    # values of a wider dtype that the environment's dtype holds are read exactly
+    rows = [[0, 1, 254, 255], [1, 2, 3, 4], [9, 8, 7, 6]]
+    dataset = _hand_made_dataset("test/integers/fits-v0", _integer_episodes(rows, np.uint16), wide_space, action_space)
+    buffer = OfflineBuffer.from_minari(dataset, env_space, action_space)
+    assert buffer.observations.dtype == th.uint8
+    assert buffer.observations.tolist() == rows
+    # uint8 into int8 (a signed space) wraps 200 to -56 the same way
+    signed_space = spaces.Box(-128, 127, shape=(4,), dtype=np.int8)
+    unsigned = _integer_episodes([[200, 0, 0, 0]] * 3, np.uint8)
+    dataset = _hand_made_dataset("test/integers/unsigned-v0", unsigned, env_space, action_space)
+    with pytest.raises(ValueError, match=r"episode 0: 3 values in observations outside int8's range \[-128, 127\]"):
+        OfflineBuffer.from_minari(dataset, signed_space, action_space)
+
+
+@pytest.mark.parametrize("flag", ["terminations", "truncations"])
+def test_flags_other_than_0_and_1_are_an_error(counter_episodes, flag):
+    """NaN or 0.5 as a done would weigh (or poison) the bootstrap silently: named, as NaN rewards are."""
+    env = CounterEnv()
+    counter_episodes[1][flag] = np.array([0.0, np.nan, 1.0])
+    counter_episodes[3][flag] = np.full(7, 0.5)
+    dataset = _hand_made_counter_dataset(f"test/counter/flags-{flag}-v0", counter_episodes)
+    with pytest.raises(
+        ValueError,
+        match=rf"(?s)episode 1: 1 {flag} other than 0 and 1 \(first: nan\).*episode 3: 7 {flag} other than 0 and 1 "
+        r"\(first: 0.5\).*never changes",
+    ):
+        OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+    # 0 / 1 floats are booleans written as numbers: read as the flags they are
+    counter_episodes[1][flag] = np.array([0.0, 0.0, 1.0])
+    counter_episodes[3][flag] = np.eye(1, 7, 6)[0]
+    dataset = _hand_made_counter_dataset(f"test/counter/flags-{flag}-v1", counter_episodes)
+    OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+
+
+def test_per_step_arrays_of_another_shape_are_named(counter_episodes):
+    """Rewards of shape (T, 1) (Minari writes them): the dataset, episode, array and the shape expected, not numpy's."""
+    env = CounterEnv()
+    counter_episodes[2]["rewards"] = counter_episodes[2]["rewards"].reshape(-1, 1)
+    counter_episodes[4]["terminations"] = counter_episodes[4]["terminations"].reshape(-1, 1)
+    dataset = _hand_made_counter_dataset("test/counter/shapes-v0", counter_episodes)
+    with pytest.raises(
+        ValueError,
+        match=r"(?s)episode 2: rewards of shape \(1, 1\); Minari stores one value a step, of shape \(1,\)"
+        r".*episode 4: terminations of shape \(4, 1\).*of shape \(4,\)",
+    ):
+        OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+
+
+def test_a_data_file_cut_short_names_its_dataset(make_dataset, counter_episodes):
+    """A copy cut short: h5py's error, with the dataset it belongs to and the fix."""
+    env = CounterEnv()
+    dataset_id = "test/counter/cut-short-v0"
+    make_dataset(dataset_id, counter_episodes, env.observation_space, env.action_space)
+    data_file = os.path.join(dataset_path(dataset_id), "data", "main_data.hdf5")
+    with open(data_file, "rb") as file:
+        head = file.read(os.path.getsize(data_file) // 2)
+    with open(data_file, "wb") as file:  # this test's own copy, in its own store
+        file.write(head)
+    dataset = minari.load_dataset(dataset_id)
+    with pytest.raises(OSError, match=rf"'{dataset_id}': its data file .* cannot be read .*minari download {dataset_id}"):
         OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)

@@ -1,6 +1,7 @@
 """The offline buffer: a Minari dataset held as tensors on the training device."""
 
 import warnings
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,17 @@ def _inconsistent_files(dataset_id: str) -> str:
         "Its files disagree: the copy may be incomplete or edited by hand. Download it again "
         f"(`minari download {dataset_id}`) or rebuild it."
     )
+
+
+def _episodes_of(dataset: MinariDataset, dataset_id: str) -> Iterator[Any]:
+    """The dataset's episodes; a data file that cannot be read (a copy cut short) named with its dataset."""
+    try:
+        yield from dataset.iterate_episodes()
+    except OSError as error:
+        raise OSError(
+            f"Offline dataset '{dataset_id}': its data file in {dataset.spec.data_path} cannot be read ({error}). "
+            f"The copy may be incomplete. Download it again (`minari download {dataset_id}`) or rebuild it."
+        ) from error
 
 
 def _storage_dtype(space: spaces.Space) -> np.dtype:
@@ -89,11 +101,31 @@ class _DatasetChecker:
                         f"(|x| > {float32_max:.2e}), which would become inf when stored as float32"
                     )
 
+    def integer_values(self, name: str, values: np.ndarray, storage: np.dtype, episode_id: int) -> None:
+        """Flag integers that the storage dtype cannot hold (uint16 data in a uint8 space): numpy would wrap them."""
+        if not (np.issubdtype(values.dtype, np.integer) and np.issubdtype(storage, np.integer)):
+            return
+        if np.can_cast(values.dtype, storage):
+            return
+        info = np.iinfo(storage)
+        n_outside = int(np.count_nonzero((values < info.min) | (values > info.max)))
+        if n_outside:
+            self.problems.append(
+                f"episode {episode_id}: {n_outside} values in {name} outside {storage}'s range [{info.min}, {info.max}] "
+                f"(the environment's dtype), which would wrap around when stored as {storage}"
+            )
+
     def step_arrays(self, episode: Any, length: int, action_dim: int) -> np.ndarray | None:
         """
         The episode's actions as ``(length, action_dim)`` float64, or None (and a problem) when a per-step array
-        has another length (a hand-made dataset): named here, not a numpy broadcast error later.
+        has another length or shape (a hand-made dataset): named here, not a numpy broadcast error later.
         """
+        flat = {"rewards": episode.rewards, "terminations": episode.terminations, "truncations": episode.truncations}
+        not_flat = {name: np.shape(values) for name, values in flat.items() if np.ndim(values) != 1}
+        if not_flat:
+            found = ", ".join(f"{name} of shape {shape}" for name, shape in not_flat.items())
+            self.add(f"episode {episode.id}: {found}; Minari stores one value a step, of shape ({length},)")
+            return None
         arrays = {"actions": episode.actions, "terminations": episode.terminations, "truncations": episode.truncations}
         wrong = {name: len(values) for name, values in arrays.items() if len(values) != length}
         actions = np.asarray(episode.actions, dtype=np.float64)
@@ -112,6 +144,19 @@ class _DatasetChecker:
                 f"episode {episode_id}: {int(out_of_bounds.sum())} action values outside the action space bounds "
                 f"[{low.min()}, {high.max()}]"
             )
+
+    def flags(self, episode: Any) -> None:
+        """Flag terminations and truncations other than 0 and 1 (NaN, 0.5): a done must be a boolean."""
+        for name in ("terminations", "truncations"):
+            values = np.asarray(getattr(episode, name))
+            if values.dtype == np.bool_:
+                continue
+            not_binary = values[(values != 0) & (values != 1)]  # NaN included
+            if not_binary.size:
+                self.add(
+                    f"episode {episode.id}: {not_binary.size} {name} other than 0 and 1 (first: {not_binary[0]}); "
+                    "they are booleans, one a step"
+                )
 
     def early_end(self, episode: Any, length: int) -> None:
         """Note a termination or truncation before the episode's last step (a hand-made dataset)."""
@@ -270,7 +315,7 @@ class OfflineBuffer:
         high = action_space.high.astype(np.float64).reshape(-1)
 
         obs_pos, step_pos = 0, 0
-        for episode in dataset.iterate_episodes():
+        for episode in _episodes_of(dataset, dataset_id):
             length = len(episode.rewards)
             episode_obs: dict[str, Any] = episode.observations if is_dict else {"": episode.observations}
             if step_pos + length > n_transitions or obs_pos + length + 1 > n_obs:
@@ -284,6 +329,7 @@ class OfflineBuffer:
                     continue
                 name = f"observations{'[' + key + ']' if key else ''}"
                 checker.float_values(name, values, episode.id)
+                checker.integer_values(name, values, observations[key].dtype, episode.id)
                 if transposes[key]:
                     values = np.moveaxis(values, -1, 1)  # (T+1, H, W, C) -> (T+1, C, H, W), as VecTransposeImage
                 elif not isinstance(obs_spaces[key], spaces.Box):
@@ -298,6 +344,7 @@ class OfflineBuffer:
                 obs_pos += length + 1
                 step_pos += length
                 continue
+            checker.flags(episode)
             checker.early_end(episode, length)
             checker.float_values("actions", episode_actions, episode.id)
             checker.float_values("rewards", np.asarray(episode.rewards), episode.id)
