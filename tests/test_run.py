@@ -5,7 +5,7 @@ import gymnasium_robotics
 import numpy as np
 import pytest
 import torch as th
-from conftest import GoalEnv, ImageEnv, rollout_episodes
+from conftest import CounterEnv, GoalEnv, ImageEnv, rollout_episodes
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -77,9 +77,14 @@ def test_env_recovered_from_dataset(pendulum_dataset):
     model.learn(30)
 
 
-def test_env_required_without_dataset():
+def test_env_required_without_dataset(make_dataset, counter_episodes):
     with pytest.raises(ValueError, match="needs an environment"):
         MOORL("MlpPolicy", None)
+    # a dataset written without its environment cannot give one: the fix named, not Minari's env_spec message
+    env = CounterEnv()
+    make_dataset("test/counter/no-env-v0", counter_episodes, env.observation_space, env.action_space)
+    with pytest.raises(ValueError, match=r"'test/counter/no-env-v0' records no environment to recover.*pass `env`"):
+        MOORL("MlpPolicy", None, offline_dataset="test/counter/no-env-v0")
 
 
 def test_dataset_type_error():

@@ -78,7 +78,13 @@ class OfflineDatasetMixin(_Algorithm):
             # The dataset's evaluation environment (metadata only, no transitions read): the task its reference scores
             # are for, the collection one when it has none, as RL Zoo's command line picks it (D4RL AntMaze: the
             # fixed-goal task)
-            env = self._get_offline_dataset().recover_environment(eval_env=True)
+            dataset = self._get_offline_dataset()
+            if dataset.env_spec is None and dataset.storage.metadata.get("eval_env_spec") is None:
+                raise ValueError(
+                    f"Offline dataset '{self.offline_dataset_id}' records no environment to recover (it was written "
+                    "without one): pass `env`, the environment its data was collected in."
+                )
+            env = dataset.recover_environment(eval_env=True)
         return env
 
     def _resolve_dataset(self, offline_dataset: str | MinariDataset | None, stacklevel: int = 3) -> str | None:
