@@ -22,6 +22,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 import sb3_moorl.zoo.enjoy
 from sb3_moorl import MOORL
+from sb3_moorl.zoo.enjoy import build_parser as build_enjoy_parser
 from sb3_moorl.zoo.enjoy import run_enjoy, saved_dataset_id, saved_env_ids
 from sb3_moorl.zoo.experiment import RunName, dataset_slug
 from sb3_moorl.zoo.hyperparams import (
@@ -150,6 +151,9 @@ def test_conf_file_as_rl_zoo_reads_it(pendulum_dataset, tmp_path, monkeypatch):
     for conf in (str(tmp_path / "moorl_conf.py"), str(tmp_path / "moorl_conf.yml"), "moorl_conf"):
         experiment = prepare_experiment(["--dataset", "test/pendulum/random-v0", "-conf", conf])
         assert experiment.entry_key == "Pendulum-v1" and experiment.hyperparams["inner_steps"] == 2, conf
+    # RL Zoo's abbreviations: `--conf` is `--conf-file`, and the file is read (not the default one in its place)
+    experiment = prepare_experiment(["--dataset", "test/pendulum/random-v0", "--conf", str(tmp_path / "moorl_conf.yml")])
+    assert experiment.conf_file == str(tmp_path / "moorl_conf.yml") and experiment.hyperparams["inner_steps"] == 2
     (tmp_path / "empty_conf.py").write_text("settings = {}\n")
     with pytest.raises(ValueError, match=r"must define a dictionary `hyperparams`"):
         prepare_experiment(["--dataset", "test/pendulum/random-v0", "-conf", str(tmp_path / "empty_conf.py")])
@@ -346,6 +350,29 @@ def test_environment_arguments_from_dataset():
     assert experiment.entry_key == "PointMaze_UMaze-v3"  # the environment's entry: MultiInputPolicy (issue #15)
     assert experiment.hyperparams["policy"] == "MultiInputPolicy"
     assert experiment.hyperparams["env_kwargs"] == {"continuing_task": False, "max_episode_steps": 50, "reward_type": "dense"}
+    # RL Zoo's -params env_kwargs replaces the entry's: refused where it would drop the dataset's task, named
+    with pytest.raises(ValueError, match=r"would drop continuing_task, max_episode_steps of dataset.*--env-kwargs"):
+        prepare_experiment(["--dataset", "test/pointmaze/args-v0", "-params", "env_kwargs:dict(reward_type='dense')"])
+    given = "env_kwargs:dict(continuing_task=False, max_episode_steps=50, reward_type='dense')"
+    experiment = prepare_experiment(["--dataset", "test/pointmaze/args-v0", "-params", given])
+    assert experiment.hyperparams["env_kwargs"]["continuing_task"] is False
+
+
+def test_another_dataset_in_params_is_refused(pendulum_dataset, ref_dataset):
+    """-params offline_dataset: the run would be named and scored after one dataset and train on another."""
+    with pytest.raises(ValueError, match=rf"offline_dataset:'{REF_DATASET}' is not the experiment's dataset.*--dataset"):
+        prepare_experiment(["--dataset", "test/pendulum/random-v0", "-params", f"offline_dataset:'{REF_DATASET}'"])
+    with pytest.raises(ValueError, match=r"is not the experiment's dataset \(None\)"):
+        prepare_experiment(["--env", "Pendulum-v1", "-params", f"offline_dataset:'{REF_DATASET}'"])
+    same = prepare_experiment(["--dataset", REF_DATASET, "-params", f"offline_dataset:'{REF_DATASET}'"])
+    assert same.dataset_id == REF_DATASET
+
+
+def test_enjoy_reads_rl_zoo_abbreviations():
+    """`--exp 1` and `--fold X` are RL Zoo's --exp-id and --folder: read here, not replaced by the defaults."""
+    args, rest = build_enjoy_parser().parse_known_args(["--exp", "3", "--fold", "runs", "--no-render", "--env-kwargs", "g:9"])
+    assert (args.exp_id, args.folder) == (3, "runs")
+    assert rest == ["--no-render", "--env-kwargs", "g:9"]  # RL Zoo's own options, for its parser
 
 
 def test_help(capsys):

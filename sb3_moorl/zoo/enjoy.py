@@ -83,8 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     """:return: The parser of the arguments ``moorl-enjoy`` reads before RL Zoo's ``enjoy`` reads the others"""
     parser = argparse.ArgumentParser(
         prog="moorl-enjoy",
-        add_help=False,
-        allow_abbrev=False,
+        add_help=False,  # allow_abbrev, as RL Zoo's own parser: `--exp` is `--exp-id` here too
         description="RL Zoo's enjoy for MOORL. Options read here (all of RL Zoo's enjoy options work too):",
     )
     parser.add_argument("--dataset", default=None, help="Minari dataset id the model was trained with (names its runs)")

@@ -74,8 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     """:return: The parser of the arguments ``moorl-train`` reads before RL Zoo's ``train`` reads the others"""
     parser = argparse.ArgumentParser(
         prog="moorl-train",
-        add_help=False,
-        allow_abbrev=False,
+        add_help=False,  # allow_abbrev, as RL Zoo's own parser: `--conf` is `--conf-file` here too
         description="RL Zoo's train for MOORL. Options read here (all of RL Zoo's train options work too):",
     )
     parser.add_argument(
@@ -128,6 +127,27 @@ def _zoo_params(zoo_argv: Sequence[str], hyperparams: dict[str, Any]) -> dict[st
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict, default={})
     return {**hyperparams, **parser.parse_known_args(zoo_argv)[0].hyperparams}
+
+
+def _check_zoo_overrides(overrides: dict[str, Any], dataset_id: str | None, dataset_env_kwargs: dict[str, Any]) -> None:
+    """
+    Refuse the ``-params`` overrides RL Zoo would apply behind the experiment's back: another dataset than the
+    experiment's (which names the run and gives its reference scores), and ``env_kwargs`` that drop the dataset's
+    (RL Zoo replaces the entry's ``env_kwargs`` with them, and with it the task the data is from).
+    """
+    if "offline_dataset" in overrides and overrides["offline_dataset"] != dataset_id:
+        raise ValueError(
+            f"-params offline_dataset:{overrides['offline_dataset']!r} is not the experiment's dataset ({dataset_id!r}): "
+            "give it with --dataset, which also names the run, picks its entry and gives the reference scores"
+        )
+    given = overrides.get("env_kwargs")
+    dropped = sorted(set(dataset_env_kwargs) - set(given if isinstance(given, dict) else {}))
+    if "env_kwargs" in overrides and dropped:
+        raise ValueError(
+            f"-params env_kwargs replaces the environment's arguments, and would drop {', '.join(dropped)} of dataset "
+            f"{dataset_id!r} ({dataset_env_kwargs}, the task its data is from): pass yours with --env-kwargs key:value, "
+            "which go over the dataset's and the entry's"
+        )
 
 
 def prepare_experiment(argv: Sequence[str]) -> Experiment:
@@ -186,6 +206,7 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
         env_kwargs.update(dataset.env_kwargs)
     elif dataset is not None and dataset.env_id is not None:
         warnings.warn(f"Dataset {dataset_id!r} is for env {dataset.env_id!r}: its environment arguments are not used")
+    _check_zoo_overrides(_zoo_params(rest, {}), dataset_id, dict(env_kwargs))
     env_kwargs.update(hyperparams.get("env_kwargs") or {})
     env_kwargs.update(args.env_kwargs or {})
     if env_kwargs:
