@@ -399,6 +399,23 @@ def test_settings_that_would_fail_late_are_refused_first(setting, message):
     assert not dataset_exists("test/x-v0")
 
 
+@pytest.mark.parametrize(
+    ("quality", "setting", "message"),
+    [
+        ("random", dict(noise_sigma=0.5), "'random' does not use noise_sigma (--noise-sigma), options of medium or"),
+        ("random", dict(expert_noise_sigma=0.1), "expert_noise_sigma (--expert-noise-sigma), options of expert or"),
+        ("random", dict(train_kwargs={"gamma": 0.9}, eval_freq=100), "train_kwargs (--train-kwargs), eval_freq (--eval-freq)"),
+        ("medium-replay", dict(calibration_grid=[0.1]), "'medium-replay' does not use calibration_grid"),
+    ],
+)
+def test_options_of_another_kind_of_data_are_refused(quality, setting, message):
+    """`--quality expert --noise-sigma 0.5` wrote clean expert data: an option the quality would not use is an error."""
+    arguments = {**FAST, **setting}
+    with pytest.raises(ValueError, match=re.escape(message)):
+        collect_dataset("Pendulum-v1", None, 10, "test/x-v0", quality=quality, ref_max_score=1.0, **arguments)
+    assert not dataset_exists("test/x-v0")
+
+
 def test_a_teacher_outside_the_bounds_fails_at_its_first_action():
     """Not after the whole collection, at the writer: the error names the teacher and the fix."""
     with pytest.raises(ValueError, match=r"Teacher 'callable' gave the action \[3\.\] outside.*clip its actions"):

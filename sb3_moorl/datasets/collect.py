@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -180,6 +181,16 @@ def collect_dataset(
         non_negative=dict(expert_noise_sigma=expert_noise_sigma, calibration_tolerance=calibration_tolerance),
         ref_scores=(ref_min_score, ref_max_score),
     )  # fmt: skip
+    _check_options_apply(
+        quality,
+        dict(
+            noise_sigma=noise_sigma, random_prob=random_prob, noise_type=noise_type, target_fraction=target_fraction,
+            calibration_grid=calibration_grid, calibration_episodes=calibration_episodes,
+            calibration_tries=calibration_tries, calibration_tolerance=calibration_tolerance,
+            expert_noise_sigma=expert_noise_sigma, train_kwargs=train_kwargs, eval_freq=eval_freq,
+            eval_episodes=eval_episodes, checkpoint_dir=checkpoint_dir, checkpoint_freq=checkpoint_freq,
+        ),
+    )  # fmt: skip
     dataset_id = dataset_id or default_dataset_id(env_id, quality)
     check_dataset_id(dataset_id, overwrite)  # fail early; an existing dataset is replaced only when writing
     start = time.perf_counter()
@@ -300,6 +311,35 @@ def _check_arguments(
         raise ValueError(f"target_fraction must be in (0, 1), got {target_fraction}")
     if ref_min_score is not None and ref_max_score is None and no_teacher:
         raise ValueError("Give ref_max_score too, or a teacher policy to measure it")
+
+
+# The qualities whose data each option shapes: set for another quality, it would change nothing (refused)
+_NOISY = ("medium", "medium-expert")
+QUALITY_OPTIONS: dict[str, tuple[str, ...]] = {
+    **dict.fromkeys(
+        ("noise_sigma", "random_prob", "noise_type", "calibration_grid", "calibration_episodes", "calibration_tries",
+         "calibration_tolerance"),
+        _NOISY,
+    ),
+    "target_fraction": (*_NOISY, "medium-replay"),
+    "expert_noise_sigma": ("expert", "medium-expert"),
+    **dict.fromkeys(("train_kwargs", "eval_freq", "eval_episodes", "checkpoint_dir", "checkpoint_freq"), ("medium-replay",)),
+}  # fmt: skip
+
+
+def _check_options_apply(quality: str, options: dict[str, Any]) -> None:
+    """Refuse options set away from their defaults for a quality whose data they do not shape."""
+    defaults = inspect.signature(collect_dataset).parameters
+    unused = [
+        name for name, value in options.items() if quality not in QUALITY_OPTIONS[name] and value != defaults[name].default
+    ]
+    if unused:
+        named = ", ".join(f"{name} (--{name.replace('_', '-')})" for name in unused)
+        kinds = sorted({kind for name in unused for kind in QUALITY_OPTIONS[name]}, key=QUALITIES.index)
+        raise ValueError(
+            f"Quality {quality!r} does not use {named}, options of {' or '.join(kinds)} data: leave them out, or "
+            "collect that kind of data."
+        )
 
 
 def check_collection_settings(
