@@ -14,7 +14,7 @@ import gymnasium as gym
 import minari
 import numpy as np
 import pytest
-from conftest import ImageEnv, write_episodes
+from conftest import ImageEnv, dataset_path, write_episodes
 from stable_baselines3 import SAC
 
 from sb3_moorl.datasets import (
@@ -540,6 +540,22 @@ def test_info_of_a_missing_dataset_names_the_ways_to_get_it(capsys):
         main(["info", "test/nowhere/missing-v0"])
     assert error.value.code == 2
     assert "minari download test/nowhere/missing-v0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("damage", ["data file cut short", "metadata not JSON"])
+def test_info_of_a_damaged_copy_names_the_file_and_the_fix(capsys, damage):
+    """A copy cut short or edited by hand: one line naming the dataset, its file and the fix, not h5py's traceback."""
+    collect_dataset("Pendulum-v1", "random", n_steps=50, dataset_id="test/damaged/random-v0", quality="random", **FAST)
+    data = Path(dataset_path("test/damaged/random-v0")) / "data"
+    damaged = data / ("main_data.hdf5" if damage == "data file cut short" else "metadata.json")
+    content = damaged.read_bytes()  # this test's own copy, in its own store
+    damaged.write_bytes(content[: len(content) // 2])
+    with pytest.raises(SystemExit) as error:
+        main(["info", "test/damaged/random-v0"])
+    assert error.value.code == 2
+    said = capsys.readouterr().err
+    assert f"Dataset 'test/damaged/random-v0': its {'data' if damage == 'data file cut short' else 'metadata'} file" in said
+    assert "minari download test/damaged/random-v0" in said and "Traceback" not in said
 
 
 BUILD_SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "build_datasets.sh"

@@ -300,7 +300,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 print(json.dumps([summary.to_dict() for summary in summaries], indent=2, default=str))
             else:
                 print("\n\n".join(str(summary) for summary in summaries))
-    except (DatasetExistsError, FileNotFoundError, ValueError, gym.error.Error) as e:
+    except (DatasetExistsError, OSError, ValueError, gym.error.Error) as e:  # OSError: a file missing or damaged
         parser.exit(2, f"moorl-datasets: error: {e}\n")
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from sb3_moorl.datasets.scoring import normalized_score, read_reference_scores
 from sb3_moorl.datasets.store import minari_store
 from sb3_moorl.datasets.writer import COLLECTION_METADATA_KEY, dataset_exists
+from sb3_moorl.offline.loading import iterate_episodes, load_minari_dataset
 
 # Entries of the collection metadata that are too long for the summary's "made with" line
 _NOT_SUMMARISED = ("cut_episodes", "calibration", "sources", "target", "training")
@@ -109,7 +110,7 @@ def dataset_fingerprint(dataset: minari.MinariDataset) -> str:
     :return: The hex digest
     """
     digest = hashlib.sha256()
-    for episode in dataset.iterate_episodes():
+    for episode in iterate_episodes(dataset):
         _hash_episode(digest, episode)
     return digest.hexdigest()
 
@@ -138,20 +139,20 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
                 "point MINARI_DATASETS_PATH at a folder that holds it, or build it with "
                 "`python -m sb3_moorl.datasets collect ...`."
             )
-        dataset = minari.load_dataset(dataset)
+        dataset = load_minari_dataset(dataset)
     metadata = dataset.storage.metadata
     collection = dict(metadata.get(COLLECTION_METADATA_KEY) or {})
     cut = set(collection.get("cut_episodes", []))
     returns, successes = [], []
     digest = hashlib.sha256()  # the fingerprint, in the same pass over the episodes
-    for episode in dataset.iterate_episodes():
+    for episode in iterate_episodes(dataset):
         _hash_episode(digest, episode)
         if episode.id not in cut:
             returns.append(float(np.sum(episode.rewards)))
         if isinstance(episode.infos, dict) and "success" in episode.infos:
             successes.append(bool(np.any(episode.infos["success"])))
     if not returns:  # every episode was cut: score them anyway
-        returns = [float(np.sum(episode.rewards)) for episode in dataset.iterate_episodes()]
+        returns = [float(np.sum(episode.rewards)) for episode in iterate_episodes(dataset)]
     ref_scores = read_reference_scores(metadata)
     mean_return = float(np.mean(returns))
     score = None if ref_scores is None else float(normalized_score(mean_return, *ref_scores))

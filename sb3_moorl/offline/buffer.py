@@ -1,7 +1,6 @@
 """The offline buffer: a Minari dataset held as tensors on the training device."""
 
 import warnings
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -14,7 +13,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples, Repla
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_moorl.offline.batches import Samples, TensorOrDict
-from sb3_moorl.offline.loading import check_action_space, check_observation_space, dataset_id_of
+from sb3_moorl.offline.loading import check_action_space, check_observation_space, dataset_id_of, iterate_episodes
 
 # Tolerance on action bounds: float32 round-off of actions stored at the bounds
 ACTION_BOUND_TOLERANCE = 1e-5
@@ -44,17 +43,6 @@ def _inconsistent_files(dataset_id: str) -> str:
         "Its files disagree: the copy may be incomplete or edited by hand. Download it again "
         f"(`minari download {dataset_id}`) or rebuild it."
     )
-
-
-def _episodes_of(dataset: MinariDataset, dataset_id: str) -> Iterator[Any]:
-    """The dataset's episodes; a data file that cannot be read (a copy cut short) named with its dataset."""
-    try:
-        yield from dataset.iterate_episodes()
-    except OSError as error:
-        raise OSError(
-            f"Offline dataset '{dataset_id}': its data file in {dataset.spec.data_path} cannot be read ({error}). "
-            f"The copy may be incomplete. Download it again (`minari download {dataset_id}`) or rebuild it."
-        ) from error
 
 
 def _storage_dtype(space: spaces.Space) -> np.dtype:
@@ -315,7 +303,7 @@ class OfflineBuffer:
         high = action_space.high.astype(np.float64).reshape(-1)
 
         obs_pos, step_pos = 0, 0
-        for episode in _episodes_of(dataset, dataset_id):
+        for episode in iterate_episodes(dataset):
             length = len(episode.rewards)
             episode_obs: dict[str, Any] = episode.observations if is_dict else {"": episode.observations}
             if step_pos + length > n_transitions or obs_pos + length + 1 > n_obs:

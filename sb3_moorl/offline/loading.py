@@ -1,12 +1,13 @@
 """Finding a Minari dataset and checking it against the environment the model trains in."""
 
+import json
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import minari
 import numpy as np
 from gymnasium import spaces
-from minari import MinariDataset
+from minari import EpisodeData, MinariDataset
 from minari.storage.datasets_root_dir import get_dataset_path
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecTransposeImage
@@ -55,6 +56,12 @@ def load_minari_dataset(
             f"Download it with `minari download {dataset_id}` (or pass `download_dataset=True`), "
             f"{_OFFLINE_WAYS}."
         ) from error
+    except json.JSONDecodeError as error:
+        metadata_file = get_dataset_path(dataset_id) / "data" / "metadata.json"
+        raise ValueError(
+            f"Dataset '{dataset_id}': its metadata file {metadata_file} is not valid JSON ({error}). "
+            + _damaged_copy(dataset_id)
+        ) from error
     if episode_indices is None:
         return dataset
     indices = np.asarray(episode_indices, dtype=np.int64)
@@ -67,6 +74,22 @@ def load_minari_dataset(
             "(or `MOORL.load(path, offline_dataset=dataset)`)."
         )
     return MinariDataset(dataset.storage, episode_indices=indices)
+
+
+def _damaged_copy(dataset_id: str) -> str:
+    return f"The copy may be incomplete or edited by hand: download it again (`minari download {dataset_id}`) or rebuild it."
+
+
+def iterate_episodes(dataset: MinariDataset) -> Iterator[EpisodeData]:
+    """``dataset.iterate_episodes()``, where a data file that cannot be read (a copy cut short) names its dataset."""
+    try:
+        yield from dataset.iterate_episodes()
+    except OSError as error:
+        dataset_id = dataset_id_of(dataset)
+        raise OSError(
+            f"Dataset '{dataset_id}': its data file in {dataset.storage.data_path} cannot be read ({error}). "
+            + _damaged_copy(dataset_id)
+        ) from error
 
 
 def dataset_id_of(dataset: MinariDataset) -> str:

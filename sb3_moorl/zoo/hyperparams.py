@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import minari
 import yaml
 from gymnasium.envs.registration import EnvSpec
 from rl_zoo3.utils import get_class_by_name
@@ -23,6 +22,7 @@ from stable_baselines3.common.utils import LinearSchedule
 from sb3_moorl.datasets.sb3_models import read_model_data
 from sb3_moorl.datasets.scoring import read_reference_scores
 from sb3_moorl.datasets.store import minari_store
+from sb3_moorl.offline.loading import load_minari_dataset
 
 CONFIG_NAME = os.path.join("zoo_hyperparams", "moorl.yml")
 
@@ -188,7 +188,7 @@ def read_dataset_info(dataset_id: str) -> DatasetInfo | None:
     :return: The dataset's environment and reference scores, None when it is not in the local Minari store
     """
     try:
-        dataset = minari.load_dataset(dataset_id)
+        dataset = load_minari_dataset(dataset_id)  # a damaged copy: an error that names it
     except FileNotFoundError:
         return None
     # Minari keeps the evaluation environment's spec apart from the collection one's (not in `dataset.spec`)
