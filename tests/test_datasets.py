@@ -352,6 +352,15 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
         combine_datasets(["test/p/cut-v0", "test/p/low-gravity-v0"], "test/p/other-v0")
 
 
+def test_environment_arguments_the_environment_does_not_take_are_named(capsys):
+    """A typo in --env-kwargs: the environment and its arguments named in one error line, not gym's traceback."""
+    with pytest.raises(ValueError, match=r"Pendulum-v1 does not take the environment arguments \{'gg': 2\.0\}: .*'gg'"):
+        make_env("Pendulum-v1", {"gg": 2.0})
+    with pytest.raises(SystemExit) as error:
+        main(["collect", "--env", "Pendulum-v1", "--quality", "random", "--env-kwargs", '{"gg": 2.0}', *FAST_CLI])
+    assert error.value.code == 2 and "does not take the environment arguments" in capsys.readouterr().err
+
+
 def test_policy_errors(sac_pendulum, tmp_path):
     assert guess_algo("x/tqc_Hopper.zip") == "tqc"
     assert guess_algo("sac-pendulum.zip") == "sac"

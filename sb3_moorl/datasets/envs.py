@@ -30,4 +30,10 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     :return: The environment
     """
     ensure_env_registered(env_id)
-    return gym.make(env_id, **(env_kwargs or {}))
+    try:
+        return gym.make(env_id, **(env_kwargs or {}))
+    except TypeError as error:
+        if not env_kwargs:
+            raise
+        # An argument the environment's constructor does not take (a typo in --env-kwargs): say which call failed
+        raise ValueError(f"{env_id} does not take the environment arguments {env_kwargs}: {error}") from error
