@@ -354,11 +354,13 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
 
 def test_environment_arguments_the_environment_does_not_take_are_named(capsys):
     """A typo in --env-kwargs: the environment and its arguments named in one error line, not gym's traceback."""
-    with pytest.raises(ValueError, match=r"Pendulum-v1 does not take the environment arguments \{'gg': 2\.0\}: .*'gg'"):
+    with pytest.raises(
+        ValueError, match=r"Pendulum-v1 could not be made with the environment arguments \{'gg': 2\.0\}: .*'gg'"
+    ):
         make_env("Pendulum-v1", {"gg": 2.0})
     with pytest.raises(SystemExit) as error:
         main(["collect", "--env", "Pendulum-v1", "--quality", "random", "--env-kwargs", '{"gg": 2.0}', *FAST_CLI])
-    assert error.value.code == 2 and "does not take the environment arguments" in capsys.readouterr().err
+    assert error.value.code == 2 and "could not be made with the environment arguments" in capsys.readouterr().err
 
 
 def test_policy_errors(sac_pendulum, tmp_path):

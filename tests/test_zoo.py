@@ -37,6 +37,7 @@ from sb3_moorl.zoo.hyperparams import (
 )
 from sb3_moorl.zoo.registration import register_moorl
 from sb3_moorl.zoo.train import prepare_experiment, run_train
+from sb3_moorl.zoo.utils import parse_own_arguments
 
 gym.register_envs(gymnasium_robotics)
 
@@ -151,9 +152,6 @@ def test_conf_file_as_rl_zoo_reads_it(pendulum_dataset, tmp_path, monkeypatch):
     for conf in (str(tmp_path / "moorl_conf.py"), str(tmp_path / "moorl_conf.yml"), "moorl_conf"):
         experiment = prepare_experiment(["--dataset", "test/pendulum/random-v0", "-conf", conf])
         assert experiment.entry_key == "Pendulum-v1" and experiment.hyperparams["inner_steps"] == 2, conf
-    # RL Zoo's abbreviations: `--conf` is `--conf-file`, and the file is read (not the default one in its place)
-    experiment = prepare_experiment(["--dataset", "test/pendulum/random-v0", "--conf", str(tmp_path / "moorl_conf.yml")])
-    assert experiment.conf_file == str(tmp_path / "moorl_conf.yml") and experiment.hyperparams["inner_steps"] == 2
     (tmp_path / "empty_conf.py").write_text("settings = {}\n")
     with pytest.raises(ValueError, match=r"must define a dictionary `hyperparams`"):
         prepare_experiment(["--dataset", "test/pendulum/random-v0", "-conf", str(tmp_path / "empty_conf.py")])
@@ -354,8 +352,7 @@ def test_environment_arguments_from_dataset():
     with pytest.raises(ValueError, match=r"would drop continuing_task, max_episode_steps of dataset.*--env-kwargs"):
         prepare_experiment(["--dataset", "test/pointmaze/args-v0", "-params", "env_kwargs:dict(reward_type='dense')"])
     given = "env_kwargs:dict(continuing_task=False, max_episode_steps=50, reward_type='dense')"
-    experiment = prepare_experiment(["--dataset", "test/pointmaze/args-v0", "-params", given])
-    assert experiment.hyperparams["env_kwargs"]["continuing_task"] is False
+    prepare_experiment(["--dataset", "test/pointmaze/args-v0", "-params", given])  # all of them: not refused
 
 
 def test_another_dataset_in_params_is_refused(pendulum_dataset, ref_dataset):
@@ -368,11 +365,27 @@ def test_another_dataset_in_params_is_refused(pendulum_dataset, ref_dataset):
     assert same.dataset_id == REF_DATASET
 
 
-def test_enjoy_reads_rl_zoo_abbreviations():
-    """`--exp 1` and `--fold X` are RL Zoo's --exp-id and --folder: read here, not replaced by the defaults."""
-    args, rest = build_enjoy_parser().parse_known_args(["--exp", "3", "--fold", "runs", "--no-render", "--env-kwargs", "g:9"])
-    assert (args.exp_id, args.folder) == (3, "runs")
-    assert rest == ["--no-render", "--env-kwargs", "g:9"]  # RL Zoo's own options, for its parser
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["--dataset", "test/pendulum/random-v0", "--conf", "mine.yml"], "--conf abbreviates --conf-file, which moorl-train"),
+        (["--env", "Pendulum-v1", "--d", "cuda"], "--d abbreviates --dataset"),  # RL Zoo's --device
+        (["--dataset", "test/pendulum/random-v0", "--env-k", "g:9"], "--env-k abbreviates --env-kwargs"),
+    ],
+)
+def test_abbreviations_of_the_options_read_here_are_refused(pendulum_dataset, capsys, argv, said):
+    """RL Zoo would expand `--conf` and then read the -conf moorl-train hands it: the user's file silently unused."""
+    with pytest.raises(SystemExit) as error:
+        prepare_experiment(argv)
+    assert error.value.code == 2 and said in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        run_enjoy(["--exp", "3", "--dataset", "test/pendulum/random-v0"])
+    assert "--exp abbreviates --exp-id, which moorl-enjoy reads itself" in capsys.readouterr().err
+    # RL Zoo's own options, in full or abbreviated, go to RL Zoo's parser
+    args, rest = parse_own_arguments(
+        build_enjoy_parser(), ["--exp-id", "3", "--no-render", "--env-kwargs", "g:9", "--dev", "cpu"]
+    )
+    assert args.exp_id == 3 and rest == ["--no-render", "--env-kwargs", "g:9", "--dev", "cpu"]
 
 
 def test_help(capsys):

@@ -35,5 +35,6 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     except TypeError as error:
         if not env_kwargs:
             raise
-        # An argument the environment's constructor does not take (a typo in --env-kwargs): say which call failed
-        raise ValueError(f"{env_id} does not take the environment arguments {env_kwargs}: {error}") from error
+        # An argument the environment's constructor does not take (a typo in --env-kwargs), or a value of the wrong
+        # type: say which call failed
+        raise ValueError(f"{env_id} could not be made with the environment arguments {env_kwargs}: {error}") from error

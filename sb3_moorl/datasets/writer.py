@@ -20,6 +20,7 @@ from sb3_moorl.datasets.envs import ensure_env_registered
 from sb3_moorl.datasets.scoring import read_reference_scores
 from sb3_moorl.datasets.store import make_minari_store_absolute, minari_store
 from sb3_moorl.offline.buffer import actions_outside_bounds
+from sb3_moorl.offline.loading import load_minari_dataset
 
 # Warnings Minari emits for optional metadata left unset
 _MINARI_NONE_WARNINGS = r"`(code_permalink|author|author_email|algorithm_name|description|eval_env)` is set to None"
@@ -411,7 +412,7 @@ def combine_datasets(
         if not dataset_exists(source_id):
             raise FileNotFoundError(f"No local Minari dataset with id {source_id!r} in {minari_store()}")
     check_dataset_id(dataset_id, overwrite=overwrite)
-    sources = [minari.load_dataset(source_id) for source_id in dataset_ids]
+    sources = [load_minari_dataset(source_id) for source_id in dataset_ids]  # a damaged copy named
     first = sources[0]
     for other in sources[1:]:
         if other.observation_space != first.observation_space or other.action_space != first.action_space:

@@ -32,7 +32,7 @@ from sb3_moorl.datasets.scoring import normalized_score
 from sb3_moorl.zoo.experiment import RUN_SEPARATOR, RunName, dataset_slug
 from sb3_moorl.zoo.hyperparams import read_dataset_info, saved_dataset_id
 from sb3_moorl.zoo.registration import ALGO_NAME, register_moorl
-from sb3_moorl.zoo.utils import command_line, patched
+from sb3_moorl.zoo.utils import command_line, parse_own_arguments, patched
 
 
 class EpisodeRecorder(VecEnvWrapper):
@@ -83,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     """:return: The parser of the arguments ``moorl-enjoy`` reads before RL Zoo's ``enjoy`` reads the others"""
     parser = argparse.ArgumentParser(
         prog="moorl-enjoy",
-        add_help=False,  # allow_abbrev, as RL Zoo's own parser: `--exp` is `--exp-id` here too
+        add_help=False,
+        allow_abbrev=False,  # abbreviations of these options are refused (parse_own_arguments)
         description="RL Zoo's enjoy for MOORL. Options read here (all of RL Zoo's enjoy options work too):",
     )
     parser.add_argument("--dataset", default=None, help="Minari dataset id the model was trained with (names its runs)")
@@ -164,7 +165,7 @@ def run_enjoy(argv: Sequence[str] | None = None) -> EnjoyResult | None:
     register_moorl()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args, rest = parser.parse_known_args(argv)
+    args, rest = parse_own_arguments(parser, argv)
     help_asked = "-h" in argv or "--help" in argv
     if help_asked:
         parser.print_help()

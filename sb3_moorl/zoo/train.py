@@ -38,7 +38,7 @@ from sb3_moorl.zoo.hyperparams import (
     select_entry,
 )
 from sb3_moorl.zoo.registration import ALGO_NAME, register_moorl
-from sb3_moorl.zoo.utils import command_line, patched
+from sb3_moorl.zoo.utils import command_line, parse_own_arguments, patched
 
 # RL Zoo loads ``-conf NAME`` (neither .yml nor .py) as a Python module's ``hyperparams``: the selected entry
 # is handed over in such a module, so any value (e.g. parsed --env-kwargs) goes through as it is
@@ -74,7 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     """:return: The parser of the arguments ``moorl-train`` reads before RL Zoo's ``train`` reads the others"""
     parser = argparse.ArgumentParser(
         prog="moorl-train",
-        add_help=False,  # allow_abbrev, as RL Zoo's own parser: `--conf` is `--conf-file` here too
+        add_help=False,
+        allow_abbrev=False,  # abbreviations of these options are refused (parse_own_arguments)
         description="RL Zoo's train for MOORL. Options read here (all of RL Zoo's train options work too):",
     )
     parser.add_argument(
@@ -158,7 +159,7 @@ def prepare_experiment(argv: Sequence[str]) -> Experiment:
     :return: The experiment, with the arguments for RL Zoo's ``train``
     """
     parser = build_parser()
-    args, rest = parser.parse_known_args(argv)
+    args, rest = parse_own_arguments(parser, argv)
     conf_file = args.conf_file or default_config_path()
     config = load_config(conf_file)
 
