@@ -94,6 +94,12 @@ def test_dataset_type_error():
         MOORL("MlpPolicy", "Pendulum-v1", 1e-3)  # type: ignore[arg-type]  # SAC's positional learning rate
 
 
+def test_malformed_dataset_id_is_an_error_at_construction():
+    """Not a FileNotFoundError advising `minari download pendulum-expert` at the first learn()."""
+    with pytest.raises(ValueError, match=r"Invalid dataset id 'pendulum-expert': expected .*-v\(version\)"):
+        MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="pendulum-expert")
+
+
 def test_missing_dataset_error_at_learn():
     model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="nowhere/none/missing-v0", **SMALL)
     with pytest.raises(FileNotFoundError, match="minari download nowhere/none/missing-v0"):
@@ -124,7 +130,7 @@ def test_bad_arguments():
         with pytest.raises(ValueError, match=r"ent_coef='auto_.*a finite number above 0 \(e\.g\. 'auto_0\.1'\)"):
             MOORL("MlpPolicy", "Pendulum-v1", ent_coef=ent_coef)
     with pytest.raises(ValueError, match=r"reward_shift with n-step returns.*gamma < 1"):
-        MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="x/y-v0", n_steps=3, gamma=1.0, reward_shift=-1.0)
+        MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="test/y-v0", n_steps=3, gamma=1.0, reward_shift=-1.0)
 
 
 def test_the_reward_shift_check_reads_the_buffer_that_was_built():

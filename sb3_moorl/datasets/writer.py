@@ -20,7 +20,7 @@ from sb3_moorl.datasets.envs import ensure_env_registered
 from sb3_moorl.datasets.scoring import read_reference_scores
 from sb3_moorl.datasets.store import make_minari_store_absolute, minari_store
 from sb3_moorl.offline.buffer import actions_outside_bounds
-from sb3_moorl.offline.loading import load_minari_dataset
+from sb3_moorl.offline.loading import check_dataset_id_form, load_minari_dataset
 
 # Warnings Minari emits for optional metadata left unset
 _MINARI_NONE_WARNINGS = r"`(code_permalink|author|author_email|algorithm_name|description|eval_env)` is set to None"
@@ -48,15 +48,7 @@ def check_dataset_id(dataset_id: str, overwrite: bool = False) -> None:
     :param dataset_id: Minari dataset id, e.g. ``local/hopper/medium-v0``
     :param overwrite: Whether an existing dataset with this id may be replaced
     """
-    from minari.dataset.minari_dataset import parse_dataset_id
-
-    try:
-        parse_dataset_id(dataset_id)
-    except (ValueError, TypeError) as e:  # TypeError: no version
-        raise ValueError(
-            f"Invalid dataset id {dataset_id!r}: expected '(namespace/)(env_name/)dataset_name-v(version)', "
-            "e.g. 'local/hopper/medium-v0'"
-        ) from e
+    check_dataset_id_form(dataset_id)
     path = get_dataset_path(dataset_id)
     if path.exists() and not overwrite:
         raise DatasetExistsError(

@@ -8,6 +8,7 @@ import minari
 import numpy as np
 from gymnasium import spaces
 from minari import EpisodeData, MinariDataset
+from minari.dataset.minari_dataset import parse_dataset_id
 from minari.storage.datasets_root_dir import get_dataset_path
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecTransposeImage
@@ -23,6 +24,17 @@ _OFFLINE_WAYS = (
 )
 
 
+def check_dataset_id_form(dataset_id: str) -> None:
+    """Raise when ``dataset_id`` is not of the form of a Minari dataset id (the error names the form)."""
+    try:
+        parse_dataset_id(dataset_id)
+    except (ValueError, TypeError) as error:  # TypeError: no version
+        raise ValueError(
+            f"Invalid dataset id {dataset_id!r}: expected '(namespace/)(env_name/)dataset_name-v(version)', "
+            "e.g. 'mujoco/hopper/medium-v0' or 'local/hopper/medium-v0'"
+        ) from error
+
+
 def load_minari_dataset(
     dataset_id: str, download: bool = False, episode_indices: Sequence[int] | None = None
 ) -> MinariDataset:
@@ -36,6 +48,7 @@ def load_minari_dataset(
         ``minari.split_dataset`` or ``dataset.filter_episodes`` make them); None: all of them
     :return: the dataset handle (reads metadata only, no transitions)
     """
+    check_dataset_id_form(dataset_id)
     if download and not (get_dataset_path(dataset_id) / "data").exists():
         try:
             minari.download_dataset(dataset_id)

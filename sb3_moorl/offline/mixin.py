@@ -20,6 +20,7 @@ from sb3_moorl.offline.batches import Samples, interleave_samples, split_samples
 from sb3_moorl.offline.buffer import OfflineBuffer, n_step_settings
 from sb3_moorl.offline.loading import (
     check_action_space,
+    check_dataset_id_form,
     check_observation_space,
     dataset_episodes_of,
     dataset_id_of,
@@ -91,6 +92,7 @@ class OfflineDatasetMixin(_Algorithm):
         if offline_dataset is None:
             return None
         if isinstance(offline_dataset, str):
+            check_dataset_id_form(offline_dataset)  # a malformed id now, not at the first learn()
             return offline_dataset
         if isinstance(offline_dataset, MinariDataset):
             self._offline_dataset = offline_dataset
