@@ -13,7 +13,8 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples, Repla
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_moorl.offline.batches import Samples, TensorOrDict
-from sb3_moorl.offline.loading import check_action_space, check_observation_space, dataset_id_of, iterate_episodes
+from sb3_moorl.offline.loading import check_action_space, check_observation_space, damaged_copy_fix, dataset_id_of
+from sb3_moorl.offline.loading import iterate_episodes
 
 # Tolerance on action bounds: float32 round-off of actions stored at the bounds
 ACTION_BOUND_TOLERANCE = 1e-5
@@ -39,10 +40,7 @@ def n_step_settings(replay_buffer: ReplayBuffer | None, gamma: float) -> tuple[i
 
 def _inconsistent_files(dataset_id: str) -> str:
     """The fix for a dataset whose episodes and metadata disagree on its step count."""
-    return (
-        "Its files disagree: the copy may be incomplete or edited by hand. Download it again "
-        f"(`minari download {dataset_id}`) or rebuild it."
-    )
+    return "Its files disagree. " + damaged_copy_fix(dataset_id)
 
 
 def _storage_dtype(space: spaces.Space) -> np.dtype:
@@ -106,16 +104,18 @@ class _DatasetChecker:
     def step_arrays(self, episode: Any, length: int, action_dim: int) -> np.ndarray | None:
         """
         The episode's actions as ``(length, action_dim)`` float64, or None (and a problem) when a per-step array
-        has another length or shape (a hand-made dataset): named here, not a numpy broadcast error later.
+        has another length or shape (a hand-made dataset): named here, not a numpy broadcast error later. Flags
+        that are not 0 or 1 are problems too.
         """
-        flat = {"rewards": episode.rewards, "terminations": episode.terminations, "truncations": episode.truncations}
-        not_flat = {name: np.shape(values) for name, values in flat.items() if np.ndim(values) != 1}
+        flags = {"terminations": episode.terminations, "truncations": episode.truncations}
+        not_flat = {
+            name: np.shape(values) for name, values in {"rewards": episode.rewards, **flags}.items() if np.ndim(values) != 1
+        }
         if not_flat:
             found = ", ".join(f"{name} of shape {shape}" for name, shape in not_flat.items())
             self.add(f"episode {episode.id}: {found}; Minari stores one value a step, of shape ({length},)")
             return None
-        arrays = {"actions": episode.actions, "terminations": episode.terminations, "truncations": episode.truncations}
-        wrong = {name: len(values) for name, values in arrays.items() if len(values) != length}
+        wrong = {name: len(values) for name, values in {"actions": episode.actions, **flags}.items() if len(values) != length}
         actions = np.asarray(episode.actions, dtype=np.float64)
         if not wrong and actions.size != length * action_dim:
             wrong["action values"] = actions.size
@@ -123,6 +123,7 @@ class _DatasetChecker:
             found = ", ".join(f"{count} {name}" for name, count in wrong.items())
             self.add(f"episode {episode.id}: {found} for {length} rewards (actions of size {action_dim} each)")
             return None
+        self._flag_values(episode.id, flags)
         return actions.reshape(length, action_dim)
 
     def actions_in_bounds(self, actions: np.ndarray, low: np.ndarray, high: np.ndarray, episode_id: int) -> None:
@@ -133,16 +134,16 @@ class _DatasetChecker:
                 f"[{low.min()}, {high.max()}]"
             )
 
-    def flags(self, episode: Any) -> None:
+    def _flag_values(self, episode_id: int, flags: dict[str, Any]) -> None:
         """Flag terminations and truncations other than 0 and 1 (NaN, 0.5): a done must be a boolean."""
-        for name in ("terminations", "truncations"):
-            values = np.asarray(getattr(episode, name))
+        for name, values in flags.items():
+            values = np.asarray(values)
             if values.dtype == np.bool_:
                 continue
             not_binary = values[(values != 0) & (values != 1)]  # NaN included
             if not_binary.size:
                 self.add(
-                    f"episode {episode.id}: {not_binary.size} {name} other than 0 and 1 (first: {not_binary[0]}); "
+                    f"episode {episode_id}: {not_binary.size} {name} other than 0 and 1 (first: {not_binary[0]}); "
                     "they are booleans, one a step"
                 )
 
@@ -332,7 +333,6 @@ class OfflineBuffer:
                 obs_pos += length + 1
                 step_pos += length
                 continue
-            checker.flags(episode)
             checker.early_end(episode, length)
             checker.float_values("actions", episode_actions, episode.id)
             checker.float_values("rewards", np.asarray(episode.rewards), episode.id)

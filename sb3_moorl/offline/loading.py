@@ -73,7 +73,7 @@ def load_minari_dataset(
         metadata_file = get_dataset_path(dataset_id) / "data" / "metadata.json"
         raise ValueError(
             f"Dataset '{dataset_id}': its metadata file {metadata_file} is not valid JSON ({error}). "
-            + _damaged_copy(dataset_id)
+            + damaged_copy_fix(dataset_id)
         ) from error
     if episode_indices is None:
         return dataset
@@ -89,7 +89,8 @@ def load_minari_dataset(
     return MinariDataset(dataset.storage, episode_indices=indices)
 
 
-def _damaged_copy(dataset_id: str) -> str:
+def damaged_copy_fix(dataset_id: str) -> str:
+    """The fix for a dataset copy that cannot be read as it is (cut short, edited by hand)."""
     return f"The copy may be incomplete or edited by hand: download it again (`minari download {dataset_id}`) or rebuild it."
 
 
@@ -101,7 +102,7 @@ def iterate_episodes(dataset: MinariDataset) -> Iterator[EpisodeData]:
         dataset_id = dataset_id_of(dataset)
         raise OSError(
             f"Dataset '{dataset_id}': its data file in {dataset.storage.data_path} cannot be read ({error}). "
-            + _damaged_copy(dataset_id)
+            + damaged_copy_fix(dataset_id)
         ) from error
 
 
