@@ -1,6 +1,9 @@
 """save / load: same predictions, learned state survives, training goes on with the dataset re-attached."""
 
+import io
+import re
 import shutil
+import zipfile
 
 import minari
 import numpy as np
@@ -92,6 +95,72 @@ def test_broken_model_file(tmp_path):
     broken.write_bytes(b"this is not a zip file")
     with pytest.raises(ValueError, match=r"broken\.zip wasn't a zip-file"):
         MOORL.load(broken)
+
+
+def _copy_without(model_file, part, copy):
+    with zipfile.ZipFile(model_file) as archive, zipfile.ZipFile(copy, "w") as written:
+        assert part in archive.namelist()
+        for name in archive.namelist():
+            if name != part:
+                written.writestr(name, archive.read(name))
+
+
+@pytest.mark.parametrize(
+    "part",
+    [
+        "policy.pth",
+        "inner_actor.optimizer.pth",
+        "inner_critic.optimizer.pth",
+        "meta_optimizer.pth",
+        "ent_coef_optimizer.pth",
+        "pytorch_variables.pth",
+    ],
+)
+def test_a_model_file_without_one_of_its_parts_is_refused_by_name(part, tmp_path):
+    """SB3 raised ``KeyError: 'policy.optimizer'`` (its DQN patch) or, without the temperature, loaded a reset one."""
+    MOORL("MlpPolicy", "Pendulum-v1", **SMALL).save(tmp_path / "model.zip")
+    _copy_without(tmp_path / "model.zip", part, tmp_path / "incomplete.zip")
+    lacks = rf"incomplete\.zip lacks {re.escape(part)}, which MOORL\.save\(\) writes.*save the model"
+    with pytest.raises(ValueError, match=lacks):
+        MOORL.load(tmp_path / "incomplete.zip")
+    with open(tmp_path / "incomplete.zip", "rb") as file, pytest.raises(ValueError, match=rf"lacks {re.escape(part)}"):
+        MOORL.load(file)
+
+
+def test_a_model_with_a_fixed_temperature_needs_no_temperature_optimizer(tmp_path):
+    model = MOORL("MlpPolicy", "Pendulum-v1", ent_coef=0.3, **SMALL)
+    model.save(tmp_path / "fixed")
+    with zipfile.ZipFile(tmp_path / "fixed.zip") as archive:
+        assert "ent_coef_optimizer.pth" not in archive.namelist()
+    assert MOORL.load(tmp_path / "fixed").ent_coef_tensor.item() == pytest.approx(0.3)  # the path without ".zip"
+    _copy_without(tmp_path / "fixed.zip", "pytorch_variables.pth", tmp_path / "no_temperature.zip")
+    with pytest.raises(ValueError, match=r"no_temperature\.zip lacks pytorch_variables\.pth"):
+        MOORL.load(tmp_path / "no_temperature.zip")
+
+
+def test_a_model_file_cut_short_or_without_settings_is_refused(tmp_path):
+    model = MOORL("MlpPolicy", "Pendulum-v1", **SMALL)
+    model.save(tmp_path / "model.zip")
+    whole = (tmp_path / "model.zip").read_bytes()
+    # cut in half: the zip's own directory is gone, and zipfile finds a torch part's (a zip inside the zip)
+    (tmp_path / "cut.zip").write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(ValueError, match=r"cut\.zip has no 'data' part.*cut short or edited"):
+        MOORL.load(tmp_path / "cut.zip")
+    _copy_without(tmp_path / "model.zip", "data", tmp_path / "no_data.zip")
+    with pytest.raises(ValueError, match=r"no_data\.zip has no 'data' part"):
+        MOORL.load(tmp_path / "no_data.zip")
+
+
+def test_a_model_saved_to_a_file_object_loads_from_it(tmp_path):
+    model = MOORL("MlpPolicy", "Pendulum-v1", **SMALL)
+    buffer = io.BytesIO()
+    model.save(buffer)
+    buffer.seek(0)
+    loaded = MOORL.load(buffer)
+    observations = _observations(model)
+    np.testing.assert_allclose(
+        loaded.predict(observations, deterministic=True)[0], model.predict(observations, deterministic=True)[0]
+    )
 
 
 def test_model_of_other_algorithm(tmp_path):

@@ -21,6 +21,7 @@ from sb3_moorl.checkpoints import CompactReplayBufferMixin
 from sb3_moorl.moorl.arguments import MetaUpdateNetworks, NStepDictObservationError, SamplingMode, TargetUpdateSource
 from sb3_moorl.moorl.arguments import CHECKED_ARGUMENTS, check_arguments, check_n_step_observations, initial_temperature
 from sb3_moorl.moorl.arguments import is_configured_n_step_buffer, target_entropy_of
+from sb3_moorl.moorl.model_file import check_model_file, torch_save_params
 from sb3_moorl.moorl.policies import CnnPolicy, MlpPolicy, MOORLPolicy, MultiInputPolicy, fast_optimizer_kwargs
 from sb3_moorl.moorl.schedule import MetaScheduleMixin
 from sb3_moorl.moorl.updates import copy_parameters, reptile_update, soft_bellman_target, soft_update, squashed_gaussian_sample
@@ -475,6 +476,7 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
 
         :param offline_dataset: attach this dataset instead of the one the model was trained with
         """
+        check_model_file(path)  # before SB3, which restores whichever parts the file holds
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         if "_first_learn_total" in model.__dict__:
             # Saved before issue #36, under the name of what the default horizon was then
@@ -491,10 +493,4 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
         return [*super()._excluded_save_params(), *_EXCLUDED_SAVE_PARAMS]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts = ["policy", "inner_actor.optimizer", "inner_critic.optimizer", "meta_optimizer"]
-        if self.ent_coef_optimizer is not None:
-            saved_pytorch_variables = ["log_ent_coef"]
-            state_dicts.append("ent_coef_optimizer")
-        else:
-            saved_pytorch_variables = ["ent_coef_tensor"]
-        return state_dicts, saved_pytorch_variables
+        return torch_save_params(learns_ent_coef=self.ent_coef_optimizer is not None)
