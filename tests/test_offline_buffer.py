@@ -100,6 +100,15 @@ def test_missing_dataset_names_the_fix():
         load_minari_dataset("nowhere/none/missing-v0")
 
 
+def test_a_missing_local_dataset_is_built_not_downloaded():
+    """Minari's remote holds no ``local/`` dataset: `minari download local/...` would only fail again."""
+    with pytest.raises(FileNotFoundError) as raised:
+        load_minari_dataset("local/nowhere/missing-v0")
+    said = str(raised.value)
+    assert "Build it (`python -m sb3_moorl.datasets collect ...`) or copy it from the machine that built it" in said
+    assert "MINARI_DATASETS_PATH" in said and "minari download" not in said and "download_dataset=True" not in said
+
+
 def test_observation_shape_mismatch(make_dataset, counter_episodes):
     env = CounterEnv()
     dataset = make_dataset("test/counter/shape-v0", counter_episodes, env.observation_space, env.action_space)
@@ -374,3 +383,13 @@ def test_a_data_file_cut_short_names_its_dataset(make_dataset, counter_episodes)
     dataset = minari.load_dataset(dataset_id)
     with pytest.raises(OSError, match=rf"'{dataset_id}': its data file .* cannot be read .*minari download {dataset_id}"):
         OfflineBuffer.from_minari(dataset, env.observation_space, env.action_space)
+    # a local/ dataset (built here, on no remote): rebuilt, not downloaded
+    local_id = "local/counter/cut-short-v0"
+    make_dataset(local_id, counter_episodes, env.observation_space, env.action_space)
+    local_file = os.path.join(dataset_path(local_id), "data", "main_data.hdf5")
+    with open(local_file, "wb") as file:
+        file.write(head)
+    rebuild = r"cannot be read .*: build it \(`python -m sb3_moorl\.datasets collect \.\.\.`\)"
+    with pytest.raises(OSError, match=rebuild) as raised:
+        OfflineBuffer.from_minari(minari.load_dataset(local_id), env.observation_space, env.action_space)
+    assert "minari download" not in str(raised.value)

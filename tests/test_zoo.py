@@ -314,6 +314,9 @@ def test_experiment_from_dataset(pendulum_dataset):
     for dataset_id in ("D4RL/pen/expert-v2", "nobody/nothing/missing-v0"):
         with pytest.raises(FileNotFoundError, match=rf"'{dataset_id}' is not in the local.*check the id.*minari download"):
             prepare_experiment(["--dataset", dataset_id])
+    with pytest.raises(FileNotFoundError, match=r"check the id, build it \(`python -m sb3_moorl\.datasets collect") as raised:
+        prepare_experiment(["--dataset", "local/nothing/missing-v0"])
+    assert "download" not in str(raised.value).replace("not downloaded", "")
     # downloading (-params, abbreviated as RL Zoo's parser allows): its entry gives its env
     for flag in ("-params", "--hyper"):
         with pytest.warns(UserWarning, match="not in the local Minari store"):

@@ -13,7 +13,7 @@ import minari
 import numpy as np
 
 from sb3_moorl.datasets.scoring import normalized_score, read_reference_scores
-from sb3_moorl.datasets.store import minari_store
+from sb3_moorl.datasets.store import how_to_get, minari_store
 from sb3_moorl.datasets.writer import COLLECTION_METADATA_KEY, dataset_exists
 from sb3_moorl.offline.loading import iterate_episodes, load_minari_dataset
 
@@ -135,9 +135,8 @@ def summarize_dataset(dataset: minari.MinariDataset | str) -> DatasetSummary:
     if isinstance(dataset, str):
         if not dataset_exists(dataset):
             raise FileNotFoundError(
-                f"No local Minari dataset {dataset!r} in {minari_store()}: download it (`minari download {dataset}`), "
-                "point MINARI_DATASETS_PATH at a folder that holds it, or build it with "
-                "`python -m sb3_moorl.datasets collect ...`."
+                f"No local Minari dataset {dataset!r} in {minari_store()}: {how_to_get(dataset)}, or point "
+                "MINARI_DATASETS_PATH at a folder that holds it."
             )
         dataset = load_minari_dataset(dataset)
     metadata = dataset.storage.metadata

@@ -13,7 +13,7 @@ from minari.storage.datasets_root_dir import get_dataset_path
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecTransposeImage
 
-from sb3_moorl.offline.store import minari_store
+from sb3_moorl.offline.store import how_to_get, is_local_id, minari_store
 
 # Observation spaces SB3's replay buffers store and its policies preprocess (one-hot / float), besides Box
 DISCRETE_OBSERVATION_SPACES = (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
@@ -64,11 +64,12 @@ def load_minari_dataset(
     try:
         dataset = minari.load_dataset(dataset_id)
     except FileNotFoundError as error:
-        raise FileNotFoundError(
-            f"Offline dataset '{dataset_id}' is not in the local Minari store ({minari_store()}). "
-            f"Download it with `minari download {dataset_id}` (or pass `download_dataset=True`), "
-            f"{_OFFLINE_WAYS}."
-        ) from error
+        where = f"Offline dataset '{dataset_id}' is not in the local Minari store ({minari_store()})."
+        if is_local_id(dataset_id):
+            fix = f"{how_to_get(dataset_id)}, or point the MINARI_DATASETS_PATH environment variable at a folder that holds it"
+        else:
+            fix = f"download it with `minari download {dataset_id}` (or pass `download_dataset=True`), {_OFFLINE_WAYS}"
+        raise FileNotFoundError(f"{where} {fix[0].upper()}{fix[1:]}.") from error
     except json.JSONDecodeError as error:
         metadata_file = get_dataset_path(dataset_id) / "data" / "metadata.json"
         raise ValueError(
@@ -91,6 +92,8 @@ def load_minari_dataset(
 
 def damaged_copy_fix(dataset_id: str) -> str:
     """The fix for a dataset copy that cannot be read as it is (cut short, edited by hand)."""
+    if is_local_id(dataset_id):
+        return f"The copy may be incomplete or edited by hand: {how_to_get(dataset_id)} again."
     return f"The copy may be incomplete or edited by hand: download it again (`minari download {dataset_id}`) or rebuild it."
 
 

@@ -21,7 +21,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_moorl.datasets.sb3_models import read_model_data
 from sb3_moorl.datasets.scoring import read_reference_scores
-from sb3_moorl.datasets.store import minari_store
+from sb3_moorl.datasets.store import how_to_get, minari_store
 from sb3_moorl.offline.loading import load_minari_dataset
 
 CONFIG_NAME = os.path.join("zoo_hyperparams", "moorl.yml")
@@ -220,7 +220,7 @@ def resolve_env(dataset_id: str, info: DatasetInfo | None, config: dict[str, dic
             warnings.warn(
                 f"Dataset {dataset_id!r} is not in the local Minari store ({minari_store()}): using env "
                 f"{entry['env']!r} of its hyperparameter entry, without the dataset's environment arguments. "
-                f"Download it first (`minari download {dataset_id}`) to train with the dataset's environment."
+                f"To train with the dataset's environment, {how_to_get(dataset_id)} first."
             )
         return str(entry["env"])
     where = "not in the local Minari store" if info is None else "without an environment spec"

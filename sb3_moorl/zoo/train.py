@@ -25,7 +25,7 @@ from typing import Any
 from rl_zoo3.utils import StoreDict
 
 from sb3_moorl.datasets.sb3_models import read_model_data
-from sb3_moorl.datasets.store import minari_store
+from sb3_moorl.datasets.store import how_to_get, is_local_id, minari_store
 from sb3_moorl.zoo.distributed import DEFAULT_HEARTBEAT_INTERVAL
 from sb3_moorl.zoo.experiment import MOORLExperimentManager
 from sb3_moorl.zoo.hyperparams import (
@@ -116,9 +116,9 @@ def _check_dataset_stored(dataset_id: str, dataset: DatasetInfo | None, download
     """Training reads the dataset at its start: say so now, before RL Zoo makes the run's folder."""
     if dataset is None and not download:
         raise FileNotFoundError(
-            f"Offline dataset {dataset_id!r} is not in the local Minari store ({minari_store()}); check the id. "
-            f"Download it first (`minari download {dataset_id}`), point MINARI_DATASETS_PATH at a folder that holds "
-            "it, or let training download it (`-params download_dataset:True`)."
+            f"Offline dataset {dataset_id!r} is not in the local Minari store ({minari_store()}): check the id, "
+            f"{how_to_get(dataset_id)}, or point MINARI_DATASETS_PATH at a folder that holds it"
+            + ("." if is_local_id(dataset_id) else "; training can also download it (`-params download_dataset:True`).")
         )
 
 
