@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_moorl.datasets.scoring import get_reference_scores, normalized_score
+from sb3_moorl.datasets.scoring import check_reference_scores, get_reference_scores, normalized_score
 
 if TYPE_CHECKING:
     import minari
@@ -93,8 +93,7 @@ class NormalizedScoreEvalCallback(EvalCallback):
             ref_min_score, ref_max_score = get_reference_scores(dataset)
         if ref_min_score is None or ref_max_score is None:
             raise ValueError("NormalizedScoreEvalCallback needs ref_min_score and ref_max_score, or a dataset with them")
-        if ref_max_score == ref_min_score:
-            raise ValueError(f"ref_max_score must differ from ref_min_score, both are {ref_min_score}")
+        check_reference_scores(ref_min_score, ref_max_score)
         self.ref_min_score = float(ref_min_score)
         self.ref_max_score = float(ref_max_score)
         self.success_key = success_key

@@ -124,6 +124,8 @@ def test_reference_scores_from_dataset():
         NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=0.0, ref_max_score=1.0, dataset=dataset)
     with pytest.raises(ValueError, match="differ"):
         NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=1.0, ref_max_score=1.0)
+    with pytest.raises(ValueError, match=r"ref_min_score 1\.0 \(the random policy's return\) is above ref_max_score 0\.0"):
+        NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=1.0, ref_max_score=0.0)  # swapped: scores upside down
 
 
 def test_positional_arguments_are_eval_callbacks():

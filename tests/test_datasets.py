@@ -350,6 +350,12 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
     )
     with pytest.raises(ValueError, match=r"Pendulum-v1 made with other arguments \(g: <default> against 2\.0\)"):
         combine_datasets(["test/p/cut-v0", "test/p/low-gravity-v0"], "test/p/other-v0")
+    # a source named twice (its episodes written twice), reference scores swapped: refused before the sources are read
+    with pytest.raises(ValueError, match=r"'test/p/cut-v0' named more than once: its episodes would be written twice"):
+        combine_datasets(["test/p/cut-v0", "test/p/expert-v0", "test/p/cut-v0"], "test/p/other-v0")
+    with pytest.raises(ValueError, match=r"ref_min_score 10\.0 .* is above ref_max_score -5\.0 .*swapped"):
+        combine_datasets(["test/p/cut-v0", "test/p/expert-v0"], "test/p/other-v0", ref_min_score=10.0, ref_max_score=-5.0)
+    assert not dataset_exists("test/p/other-v0")
 
 
 def test_environment_arguments_the_environment_does_not_take_are_named(capsys):
@@ -391,6 +397,18 @@ def test_policy_errors(sac_pendulum, tmp_path):
     assert dataset.total_steps == 20
 
 
+def test_an_expert_measured_worse_than_random_is_named():
+    """Full throttle on MountainCarContinuous never swings up: it pays more action cost than random actions do.
+
+    A warning, not an error: an untrained model is a cheap teacher for trying the collector (these tests use some).
+    """
+    with pytest.warns(UserWarning, match=r"The expert's return -99\.90 is below the random policy's -3\d\.\d\d: is the"):
+        dataset = collect_dataset(
+            "MountainCarContinuous-v0", lambda observation: np.array([1.0]), n_steps=10, dataset_id="test/x-v0", **FAST
+        )
+    assert dataset.storage.metadata["ref_max_score"] < dataset.storage.metadata["ref_min_score"]
+
+
 @pytest.mark.parametrize(
     ("setting", "message"),
     [
@@ -400,6 +418,7 @@ def test_policy_errors(sac_pendulum, tmp_path):
         (dict(expert_noise_sigma=-0.5), "expert_noise_sigma must be 0 or more, got -0.5"),
         (dict(ref_min_score=1.0, ref_max_score=1.0), "both 1.0: normalised scores would divide by 0"),
         (dict(ref_min_score=0.0, ref_max_score=float("nan")), "Reference scores must be finite numbers"),
+        (dict(ref_min_score=10.0, ref_max_score=-5.0), "ref_min_score 10.0 (the random policy's return) is above"),
     ],
 )
 def test_settings_that_would_fail_late_are_refused_first(setting, message):

@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_moorl.datasets.rollouts import evaluate_teacher
-from sb3_moorl.datasets.scoring import normalized_score, target_return
+from sb3_moorl.datasets.scoring import check_reference_scores, normalized_score, target_return
 from sb3_moorl.datasets.teachers import NoisyTeacher, Teacher
 
 NOISE_TYPES = ("gaussian", "random")
@@ -235,8 +235,7 @@ def calibrate_noise(
         raise ValueError(f"Invalid calibration grid {list(grid)}: sigma >= 0, eps in [0, 1]")
     if max_tries < 1:
         raise ValueError(f"max_tries must be positive, got {max_tries}")
-    if ref_max_score == ref_min_score:
-        raise ValueError(f"ref_max_score must differ from ref_min_score, both are {ref_min_score}")
+    check_reference_scores(ref_min_score, ref_max_score, require_order=False)  # measured ones, maybe upside down
     target = target_return(ref_min_score, ref_max_score, target_fraction)
     calibration = Calibration(target_fraction, target, ref_min_score, ref_max_score, max_tries, tolerance)
     search = _NoiseSearch(env, expert, calibration, n_episodes, seed, verbose)

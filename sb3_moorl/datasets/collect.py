@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import json
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -26,7 +27,7 @@ from sb3_moorl.datasets.replay import TargetNotReachedError, train_to_score
 from sb3_moorl.datasets.envs import make_env
 from sb3_moorl.datasets.rollouts import rollout
 from sb3_moorl.datasets.sb3_models import load_sb3_model
-from sb3_moorl.datasets.scoring import REF_SEED, reference_scores, target_return
+from sb3_moorl.datasets.scoring import REF_SEED, check_reference_scores, reference_scores, target_return
 from sb3_moorl.datasets.summary import summarize_dataset
 from sb3_moorl.datasets.teachers import CallableTeacher, NoisyTeacher, RandomTeacher, SB3Teacher, Teacher
 from sb3_moorl.datasets.writer import check_dataset_id, write_dataset
@@ -352,13 +353,7 @@ def check_collection_settings(
     for name, value in non_negative.items():
         if not value >= 0:
             raise ValueError(f"{name} must be 0 or more, got {value}")
-    given = [score for score in ref_scores if score is not None]
-    if not all(np.isfinite(score) for score in given):
-        raise ValueError(
-            f"Reference scores must be finite numbers, got ref_min_score={ref_scores[0]}, ref_max_score={ref_scores[1]}"
-        )
-    if len(given) == 2 and given[0] == given[1]:
-        raise ValueError(f"ref_min_score and ref_max_score are both {given[0]}: normalised scores would divide by 0")
+    check_reference_scores(*ref_scores)
 
 
 def collection_reference_scores(
@@ -389,6 +384,13 @@ def collection_reference_scores(
         log("No expert policy given: the dataset has no reference scores (no normalised score)")
         return None, None, None
     log(f"Reference scores: ref_min_score {ref_min_score:.2f}, ref_max_score {ref_max_score:.2f}")
+    if ref_max_score < ref_min_score:  # measured (both given and swapped: refused before)
+        warnings.warn(
+            f"The expert's return {ref_max_score:.2f} is below the random policy's {ref_min_score:.2f}: is the teacher "
+            "policy the right one? This dataset's normalised scores run the wrong way (a higher return scores lower)."
+        )
+    else:
+        check_reference_scores(ref_min_score, ref_max_score)  # measured ones equal: no normalised score
     return ref_min_score, ref_max_score, num_ref_episodes
 
 

@@ -31,6 +31,33 @@ def normalized_score(returns: ArrayLike, ref_min_score: float, ref_max_score: fl
     return 100.0 * (np.asarray(returns, dtype=np.float64) - ref_min_score) / (ref_max_score - ref_min_score)
 
 
+def check_reference_scores(ref_min_score: float | None, ref_max_score: float | None, require_order: bool = True) -> None:
+    """
+    Refuse reference scores that give no normalised score (not finite, equal) or, given by hand, one upside down.
+
+    :param ref_min_score: Mean return of a random policy (None: not given, not checked)
+    :param ref_max_score: Mean return of an expert, above ``ref_min_score`` (None: not given, not checked)
+    :param require_order: Refuse ``ref_min_score > ref_max_score``; False where they may be measured (an untrained
+        teacher can be worse than random, and the collector warns about it)
+    """
+    if not all(np.isfinite(score) for score in (ref_min_score, ref_max_score) if score is not None):
+        raise ValueError(
+            f"Reference scores must be finite numbers, got ref_min_score={ref_min_score}, ref_max_score={ref_max_score}"
+        )
+    if ref_min_score is None or ref_max_score is None:
+        return
+    if ref_min_score == ref_max_score:
+        raise ValueError(
+            f"ref_min_score and ref_max_score are both {ref_min_score}: normalised scores would divide by 0 (they must differ)"
+        )
+    if require_order and ref_min_score > ref_max_score:
+        raise ValueError(
+            f"ref_min_score {ref_min_score} (the random policy's return) is above ref_max_score {ref_max_score} (the "
+            "expert's): swapped, or an expert worse than random? The normalised score is 0 at ref_min_score and 100 at "
+            "ref_max_score."
+        )
+
+
 def target_return(ref_min_score: float, ref_max_score: float, fraction: float) -> float:
     """
     :param ref_min_score: Mean return of a random policy

@@ -17,7 +17,7 @@ from minari.data_collector import EpisodeBuffer
 from minari.storage.datasets_root_dir import get_dataset_path
 
 from sb3_moorl.datasets.envs import ensure_env_registered
-from sb3_moorl.datasets.scoring import read_reference_scores
+from sb3_moorl.datasets.scoring import check_reference_scores, read_reference_scores
 from sb3_moorl.datasets.store import make_minari_store_absolute, minari_store
 from sb3_moorl.offline.buffer import actions_outside_bounds
 from sb3_moorl.offline.loading import check_dataset_id_form, load_minari_dataset
@@ -271,6 +271,7 @@ def write_dataset(
     """
     if (ref_min_score is None) != (ref_max_score is None):
         raise ValueError("Give both ref_min_score and ref_max_score, or neither")
+    check_reference_scores(ref_min_score, ref_max_score, require_order=False)  # the collector's may be measured
     make_minari_store_absolute()  # Minari cannot write into a relative store
     if isinstance(env_id, str):
         ensure_env_registered(env_id)
@@ -400,6 +401,10 @@ def combine_datasets(
         raise ValueError("Give at least two datasets to combine")
     if dataset_id in dataset_ids:
         raise ValueError("The combined dataset id must differ from the source ids")
+    repeated = sorted({source_id for source_id in dataset_ids if dataset_ids.count(source_id) > 1})
+    if repeated:
+        raise ValueError(f"{', '.join(map(repr, repeated))} named more than once: its episodes would be written twice")
+    check_reference_scores(ref_min_score, ref_max_score)  # before the sources are read
     for source_id in dataset_ids:
         if not dataset_exists(source_id):
             raise FileNotFoundError(f"No local Minari dataset with id {source_id!r} in {minari_store()}")
