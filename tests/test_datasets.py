@@ -31,6 +31,7 @@ from sb3_moorl.datasets import (
     load_sb3_model,
     make_env,
     normalized_score,
+    read_episodes,
     rollout,
     shortest_path,
     summarize_dataset,
@@ -101,6 +102,24 @@ def test_write_dataset_box_exact():
     assert metadata[COLLECTION_METADATA_KEY] == {"quality": "hand"}
     assert [m["seed"] for m in loaded.storage.get_episode_metadata([0, 1, 2])] == [10, 11, 12]
     np.testing.assert_allclose(minari.get_normalized_score(loaded, np.array([4.0])), [0.5])
+
+
+def test_read_episodes_gives_back_what_write_dataset_took():
+    """The input format of ``write_dataset``, read back (``combine``'s path): arrays, infos and seeds, in order."""
+    episodes = hand_made_episodes()
+    for episode in episodes:
+        episode["infos"] = {"success": np.arange(len(episode["observations"])) % 2 == 0}
+    spaces = dict(
+        observation_space=gym.spaces.Box(-np.inf, np.inf, (3,), np.float64),
+        action_space=gym.spaces.Box(-1000, 1000, (1,), np.float32),
+    )
+    read = list(read_episodes(write_dataset("test/round-trip-v0", episodes, None, **spaces)))
+    assert len(read) == len(episodes)
+    for original, back in zip(episodes, read, strict=True):
+        assert back.keys() == original.keys() and back["seed"] == original["seed"]
+        np.testing.assert_array_equal(back["infos"]["success"], original["infos"]["success"])
+        for key in ("observations", "actions", "rewards", "terminations", "truncations"):
+            np.testing.assert_array_equal(back[key], original[key])
 
 
 def test_write_dataset_env_id_and_dict_observations():
@@ -572,17 +591,23 @@ def test_info_of_a_missing_dataset_names_the_ways_to_get_it(capsys):
     assert "minari download test/nowhere/missing-v0" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("command", ["info", "combine"])
 @pytest.mark.parametrize("damage", ["data file cut short", "metadata not JSON"])
-def test_info_of_a_damaged_copy_names_the_file_and_the_fix(capsys, damage):
+def test_info_or_combine_of_a_damaged_copy_names_the_file_and_the_fix(capsys, damage, command):
     """A copy cut short or edited by hand: one line naming the dataset, its file and the fix, not h5py's traceback."""
     collect_dataset("Pendulum-v1", "random", n_steps=50, dataset_id="test/damaged/random-v0", quality="random", **FAST)
+    collect_dataset("Pendulum-v1", "random", n_steps=50, dataset_id="test/damaged/intact-v0", quality="random", **FAST)
     data = Path(dataset_path("test/damaged/random-v0")) / "data"
     damaged = data / ("main_data.hdf5" if damage == "data file cut short" else "metadata.json")
     content = damaged.read_bytes()  # this test's own copy, in its own store
     damaged.write_bytes(content[: len(content) // 2])
     with pytest.raises(SystemExit) as error:
-        main(["info", "test/damaged/random-v0"])
+        if command == "info":
+            main(["info", "test/damaged/random-v0"])
+        else:
+            main(["combine", "test/damaged/intact-v0", "test/damaged/random-v0", "--id", "test/damaged/both-v0"])
     assert error.value.code == 2
+    assert not dataset_exists("test/damaged/both-v0")
     said = capsys.readouterr().err
     assert f"Dataset 'test/damaged/random-v0': its {'data' if damage == 'data file cut short' else 'metadata'} file" in said
     assert "minari download test/damaged/random-v0" in said and "Traceback" not in said

@@ -20,7 +20,7 @@ from sb3_moorl.datasets.envs import ensure_env_registered
 from sb3_moorl.datasets.scoring import check_reference_scores, read_reference_scores
 from sb3_moorl.datasets.store import make_minari_store_absolute, minari_store
 from sb3_moorl.offline.buffer import actions_outside_bounds
-from sb3_moorl.offline.loading import check_dataset_id_form, load_minari_dataset
+from sb3_moorl.offline.loading import check_dataset_id_form, iterate_episodes, load_minari_dataset, unreadable_data_file
 
 # Warnings Minari emits for optional metadata left unset
 _MINARI_NONE_WARNINGS = r"`(code_permalink|author|author_email|algorithm_name|description|eval_env)` is set to None"
@@ -338,12 +338,14 @@ def read_episodes(dataset: minari.MinariDataset) -> Iterable[dict[str, Any]]:
     :param dataset: Minari dataset
     :return: Generator of episode dicts
     """
-    indices = list(dataset.episode_indices)
-    seeds = [metadata.get("seed") for metadata in dataset.storage.get_episode_metadata(indices)]
-    for episode, seed in zip(dataset.storage.get_episodes(indices), seeds, strict=True):
-        out = {key: episode[key] for key in ("observations", "actions", "rewards", "terminations", "truncations")}
-        if episode.get("infos"):
-            out["infos"] = episode["infos"]
+    try:
+        seeds = [metadata.get("seed") for metadata in dataset.storage.get_episode_metadata(dataset.episode_indices)]
+    except OSError as error:  # a data file cut short
+        raise unreadable_data_file(dataset, error) from error
+    for episode, seed in zip(iterate_episodes(dataset), seeds, strict=True):
+        out = {key: getattr(episode, key) for key in ("observations", "actions", "rewards", "terminations", "truncations")}
+        if episode.infos:
+            out["infos"] = episode.infos
         if seed is not None:
             out["seed"] = seed
         yield out

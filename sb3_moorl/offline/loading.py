@@ -97,16 +97,21 @@ def damaged_copy_fix(dataset_id: str) -> str:
     return f"The copy may be incomplete or edited by hand: download it again (`minari download {dataset_id}`) or rebuild it."
 
 
+def unreadable_data_file(dataset: MinariDataset, error: OSError) -> OSError:
+    """The error for a data file that cannot be read (h5py's ``error``: a copy cut short), naming its dataset."""
+    dataset_id = dataset_id_of(dataset)
+    return OSError(
+        f"Dataset '{dataset_id}': its data file in {dataset.storage.data_path} cannot be read ({error}). "
+        + damaged_copy_fix(dataset_id)
+    )
+
+
 def iterate_episodes(dataset: MinariDataset) -> Iterator[EpisodeData]:
     """``dataset.iterate_episodes()``, where a data file that cannot be read (a copy cut short) names its dataset."""
     try:
         yield from dataset.iterate_episodes()
     except OSError as error:
-        dataset_id = dataset_id_of(dataset)
-        raise OSError(
-            f"Dataset '{dataset_id}': its data file in {dataset.storage.data_path} cannot be read ({error}). "
-            + damaged_copy_fix(dataset_id)
-        ) from error
+        raise unreadable_data_file(dataset, error) from error
 
 
 def dataset_id_of(dataset: MinariDataset) -> str:
