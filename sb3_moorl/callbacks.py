@@ -93,7 +93,8 @@ class NormalizedScoreEvalCallback(EvalCallback):
             ref_min_score, ref_max_score = get_reference_scores(dataset)
         if ref_min_score is None or ref_max_score is None:
             raise ValueError("NormalizedScoreEvalCallback needs ref_min_score and ref_max_score, or a dataset with them")
-        check_reference_scores(ref_min_score, ref_max_score)
+        # Given by hand, swapped ones are refused; a dataset's are its own (the collector warned if they run backwards)
+        check_reference_scores(ref_min_score, ref_max_score, require_order=dataset is None)
         self.ref_min_score = float(ref_min_score)
         self.ref_max_score = float(ref_max_score)
         self.success_key = success_key

@@ -37,6 +37,7 @@ from sb3_moorl.datasets import (
     summarize_dataset,
     write_dataset,
 )
+from sb3_moorl.callbacks import NormalizedScoreEvalCallback
 from sb3_moorl.datasets.__main__ import main
 
 AGENTS_DIR = Path(os.environ.get("AGENTS_DIR", Path(__file__).resolve().parents[2] / "shared" / "agents"))
@@ -374,6 +375,8 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
         combine_datasets(["test/p/cut-v0", "test/p/expert-v0", "test/p/cut-v0"], "test/p/other-v0")
     with pytest.raises(ValueError, match=r"ref_min_score 10\.0 .* is above ref_max_score -5\.0 .*swapped"):
         combine_datasets(["test/p/cut-v0", "test/p/expert-v0"], "test/p/other-v0", ref_min_score=10.0, ref_max_score=-5.0)
+    with pytest.raises(ValueError, match=r"Give both ref_min_score and ref_max_score, or neither \(the first dataset's\)"):
+        combine_datasets(["test/p/cut-v0", "test/p/expert-v0"], "test/p/other-v0", ref_min_score=10.0)
     assert not dataset_exists("test/p/other-v0")
 
 
@@ -421,11 +424,26 @@ def test_an_expert_measured_worse_than_random_is_named():
 
     A warning, not an error: an untrained model is a cheap teacher for trying the collector (these tests use some).
     """
-    with pytest.warns(UserWarning, match=r"The expert's return -99\.90 is below the random policy's -3\d\.\d\d: is the"):
+    expected = r"ref_max_score -99\.90 \(measured, the expert's return\) is below ref_min_score -3\d\.\d\d \(measured, the"
+    with pytest.warns(UserWarning, match=expected):
         dataset = collect_dataset(
             "MountainCarContinuous-v0", lambda observation: np.array([1.0]), n_steps=10, dataset_id="test/x-v0", **FAST
         )
     assert dataset.storage.metadata["ref_max_score"] < dataset.storage.metadata["ref_min_score"]
+    # ... and training can still evaluate on it: the dataset's own scores, whatever their order
+    callback = NormalizedScoreEvalCallback(gym.make("MountainCarContinuous-v0"), dataset="test/x-v0")
+    assert callback.ref_max_score < callback.ref_min_score
+    # one of them given: the warning says which
+    with pytest.warns(UserWarning, match=r"ref_max_score -200\.00 \(given, the expert's return\) .* \(measured, the random"):
+        collect_dataset(
+            "MountainCarContinuous-v0",
+            None,
+            n_steps=10,
+            dataset_id="test/y-v0",
+            ref_max_score=-200.0,
+            quality="random",
+            **FAST,
+        )
 
 
 @pytest.mark.parametrize(
@@ -588,7 +606,8 @@ def test_info_of_a_missing_dataset_names_the_ways_to_get_it(capsys):
     with pytest.raises(SystemExit) as error:
         main(["info", "test/nowhere/missing-v0"])
     assert error.value.code == 2
-    assert "minari download test/nowhere/missing-v0" in capsys.readouterr().err
+    said = capsys.readouterr().err
+    assert "minari download test/nowhere/missing-v0" in said and "or build it (`python -m sb3_moorl.datasets collect" in said
 
 
 @pytest.mark.parametrize("command", ["info", "combine"])

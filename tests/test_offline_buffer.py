@@ -109,6 +109,18 @@ def test_a_missing_local_dataset_is_built_not_downloaded():
     assert "MINARI_DATASETS_PATH" in said and "minari download" not in said and "download_dataset=True" not in said
 
 
+def test_a_local_dataset_is_never_asked_of_minari_s_remote(monkeypatch):
+    """With ``download=True`` too: no remote holds it, so no download attempt (offline: retries, then a network error)."""
+
+    def download_dataset(dataset_id):
+        raise AssertionError(f"asked the remote for {dataset_id}")
+
+    monkeypatch.setattr(minari, "download_dataset", download_dataset)
+    not_stored = r"'local/nowhere/missing-v0' is not in the local Minari store \(.*\)\. Build it"
+    with pytest.raises(FileNotFoundError, match=not_stored):
+        load_minari_dataset("local/nowhere/missing-v0", download=True)
+
+
 def test_observation_shape_mismatch(make_dataset, counter_episodes):
     env = CounterEnv()
     dataset = make_dataset("test/counter/shape-v0", counter_episodes, env.observation_space, env.action_space)

@@ -13,6 +13,7 @@ from conftest import dataset_path
 from stable_baselines3 import SAC
 
 from sb3_moorl import MOORL
+from sb3_moorl.moorl.model_file import check_model_file
 
 SMALL = dict(batch_size=16, learning_starts=20, policy_kwargs=dict(net_arch=[32, 32]), seed=0)
 
@@ -144,23 +145,57 @@ def test_a_model_file_cut_short_or_without_settings_is_refused(tmp_path):
     whole = (tmp_path / "model.zip").read_bytes()
     # cut in half: the zip's own directory is gone, and zipfile finds a torch part's (a zip inside the zip)
     (tmp_path / "cut.zip").write_bytes(whole[: len(whole) // 2])
-    with pytest.raises(ValueError, match=r"cut\.zip has no 'data' part.*cut short or edited"):
+    with pytest.raises(ValueError, match=r"cut\.zip has no 'data' part.*not a model saved by save\(\).*or it was cut short"):
         MOORL.load(tmp_path / "cut.zip")
     _copy_without(tmp_path / "model.zip", "data", tmp_path / "no_data.zip")
     with pytest.raises(ValueError, match=r"no_data\.zip has no 'data' part"):
         MOORL.load(tmp_path / "no_data.zip")
+    # a torch file (a zip too) passed for a model
+    th.save(model.policy.state_dict(), tmp_path / "policy.pth")
+    with pytest.raises(
+        ValueError, match=r"policy\.pth has no 'data' part .*not a model saved by save\(\) \(a torch \.pth file"
+    ):
+        MOORL.load(tmp_path / "policy.pth")
+    # settings that are not JSON, or not even text
+    for name, settings in (("edited", b"{not json"), ("binary", b"\xff\xfe\x00")):
+        with zipfile.ZipFile(tmp_path / "model.zip") as archive, zipfile.ZipFile(tmp_path / f"{name}.zip", "w") as written:
+            for part in archive.namelist():
+                written.writestr(part, settings if part == "data" else archive.read(part))
+        with pytest.raises(ValueError, match=rf"{name}\.zip has a 'data' part that is not JSON .*edited or damaged"):
+            MOORL.load(tmp_path / f"{name}.zip")
 
 
-def test_a_model_saved_to_a_file_object_loads_from_it(tmp_path):
+def test_checking_a_file_object_leaves_it_where_it_was(tmp_path):
     model = MOORL("MlpPolicy", "Pendulum-v1", **SMALL)
     buffer = io.BytesIO()
     model.save(buffer)
+    buffer.seek(7)
+    check_model_file(buffer)
+    assert buffer.tell() == 7
+    incomplete = io.BytesIO()
+    _copy_without(io.BytesIO(buffer.getvalue()), "meta_optimizer.pth", incomplete)
+    with pytest.raises(ValueError, match=r"^The model file lacks meta_optimizer\.pth"):  # no name: not "<_io.BytesIO ...>"
+        MOORL.load(incomplete)
     buffer.seek(0)
     loaded = MOORL.load(buffer)
     observations = _observations(model)
     np.testing.assert_allclose(
         loaded.predict(observations, deterministic=True)[0], model.predict(observations, deterministic=True)[0]
     )
+
+
+def test_a_subclass_that_saves_other_parts_loads_them(tmp_path):
+    """The parts check is MOORL's: a subclass with its own ``_get_torch_save_params`` is left to SB3's exact match."""
+
+    class WithoutMetaOptimizer(MOORL):
+        def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+            state_dicts, variables = super()._get_torch_save_params()
+            return [name for name in state_dicts if name != "meta_optimizer"], variables
+
+    WithoutMetaOptimizer("MlpPolicy", "Pendulum-v1", **SMALL).save(tmp_path / "subclass")
+    assert isinstance(WithoutMetaOptimizer.load(tmp_path / "subclass"), WithoutMetaOptimizer)
+    with pytest.raises(ValueError, match=r"lacks meta_optimizer\.pth"):
+        MOORL.load(tmp_path / "subclass")
 
 
 def test_model_of_other_algorithm(tmp_path):

@@ -317,6 +317,8 @@ def test_experiment_from_dataset(pendulum_dataset):
     with pytest.raises(FileNotFoundError, match=r"check the id, build it \(`python -m sb3_moorl\.datasets collect") as raised:
         prepare_experiment(["--dataset", "local/nothing/missing-v0"])
     assert "download" not in str(raised.value).replace("not downloaded", "")
+    with pytest.raises(FileNotFoundError, match=r"check the id, build it"):  # not left to a download that cannot work
+        prepare_experiment(["--dataset", "local/nothing/missing-v0", "-params", "download_dataset:True"])
     # downloading (-params, abbreviated as RL Zoo's parser allows): its entry gives its env
     for flag in ("-params", "--hyper"):
         with pytest.warns(UserWarning, match="not in the local Minari store"):

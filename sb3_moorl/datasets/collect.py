@@ -28,6 +28,7 @@ from sb3_moorl.datasets.envs import make_env
 from sb3_moorl.datasets.rollouts import rollout
 from sb3_moorl.datasets.sb3_models import load_sb3_model
 from sb3_moorl.datasets.scoring import REF_SEED, check_reference_scores, reference_scores, target_return
+from sb3_moorl.datasets.store import LOCAL_NAMESPACE
 from sb3_moorl.datasets.summary import summarize_dataset
 from sb3_moorl.datasets.teachers import CallableTeacher, NoisyTeacher, RandomTeacher, SB3Teacher, Teacher
 from sb3_moorl.datasets.writer import check_dataset_id, write_dataset
@@ -72,7 +73,7 @@ def default_dataset_id(env_id: str, quality: str) -> str:
     :return: A dataset id like ``local/hopper/medium-v0``
     """
     name = env_id.rsplit("-v", 1)[0].lower().replace("_", "-")
-    return f"local/{name}/{quality}-v0"
+    return f"{LOCAL_NAMESPACE}/{name}/{quality}-v0"
 
 
 def collect_dataset(
@@ -368,6 +369,7 @@ def collection_reference_scores(
 ) -> tuple[float | None, float | None, int | None]:
     """Reference scores: the given ones, or measured (random policy and expert, fixed seed)."""
     num_ref_episodes = None
+    given = {"ref_min_score": ref_min_score is not None, "ref_max_score": ref_max_score is not None}
     if ref_min_score is None or ref_max_score is None:
         measure_expert = expert is not None and ref_max_score is None
         log(
@@ -384,13 +386,14 @@ def collection_reference_scores(
         log("No expert policy given: the dataset has no reference scores (no normalised score)")
         return None, None, None
     log(f"Reference scores: ref_min_score {ref_min_score:.2f}, ref_max_score {ref_max_score:.2f}")
-    if ref_max_score < ref_min_score:  # measured (both given and swapped: refused before)
+    check_reference_scores(ref_min_score, ref_max_score, require_order=False)  # equal measured ones: no score
+    if ref_max_score < ref_min_score:  # one of them measured (both given and swapped: refused before)
+        said = {name: "given" if given[name] else "measured" for name in given}
         warnings.warn(
-            f"The expert's return {ref_max_score:.2f} is below the random policy's {ref_min_score:.2f}: is the teacher "
-            "policy the right one? This dataset's normalised scores run the wrong way (a higher return scores lower)."
+            f"ref_max_score {ref_max_score:.2f} ({said['ref_max_score']}, the expert's return) is below ref_min_score "
+            f"{ref_min_score:.2f} ({said['ref_min_score']}, the random policy's): check the teacher policy and the score "
+            "given. This dataset's normalised scores run the wrong way (a higher return scores lower)."
         )
-    else:
-        check_reference_scores(ref_min_score, ref_max_score)  # measured ones equal: no normalised score
     return ref_min_score, ref_max_score, num_ref_episodes
 
 

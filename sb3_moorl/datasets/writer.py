@@ -405,8 +405,12 @@ def combine_datasets(
         raise ValueError("The combined dataset id must differ from the source ids")
     repeated = sorted({source_id for source_id in dataset_ids if dataset_ids.count(source_id) > 1})
     if repeated:
-        raise ValueError(f"{', '.join(map(repr, repeated))} named more than once: its episodes would be written twice")
-    check_reference_scores(ref_min_score, ref_max_score)  # before the sources are read
+        their = "its" if len(repeated) == 1 else "their"
+        raise ValueError(f"{', '.join(map(repr, repeated))} named more than once: {their} episodes would be written twice")
+    # Before the sources are read
+    if (ref_min_score is None) != (ref_max_score is None):
+        raise ValueError("Give both ref_min_score and ref_max_score, or neither (the first dataset's)")
+    check_reference_scores(ref_min_score, ref_max_score)
     for source_id in dataset_ids:
         if not dataset_exists(source_id):
             raise FileNotFoundError(f"No local Minari dataset with id {source_id!r} in {minari_store()}")

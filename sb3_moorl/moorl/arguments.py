@@ -1,7 +1,7 @@
 """MOORL's constructor arguments: the values they take, their checks, and the string options turned into numbers."""
 
 import warnings
-from typing import Any, Literal
+from typing import Any, Literal, TypeGuard
 
 import numpy as np
 import torch as th
@@ -102,7 +102,7 @@ def check_arguments(
             "meta_optimizer_kwargs must not set 'lr': the meta step size is `meta_learning_rate` (a number or a "
             "schedule of the run's progress)."
         )
-    if ent_coef_learning_rate is not None and not (isinstance(ent_coef, str) and ent_coef.startswith("auto")):
+    if ent_coef_learning_rate is not None and not learns_temperature(ent_coef):
         warnings.warn(
             f"ent_coef_learning_rate={ent_coef_learning_rate!r} has no effect with a fixed ent_coef={ent_coef!r}: "
             "only a learned temperature (ent_coef='auto' or 'auto_<initial value>') has an optimizer.",
@@ -142,6 +142,11 @@ def is_configured_n_step_buffer(
         and replay_buffer_kwargs.get("n_steps") == n_steps
         and replay_buffer_kwargs.get("gamma") == gamma
     )
+
+
+def learns_temperature(ent_coef: Any) -> TypeGuard[str]:
+    """Whether ``ent_coef`` asks for a learned entropy temperature (``'auto'`` or ``'auto_<initial value>'``), as SAC's."""
+    return isinstance(ent_coef, str) and ent_coef.startswith("auto")
 
 
 def initial_temperature(ent_coef: str) -> float:

@@ -2,8 +2,8 @@
 The parts of a saved MOORL model, and a check of a model file before SB3 reads it.
 
 SB3's ``BaseAlgorithm.load`` restores whichever parts a zip holds. Without one of MOORL's optimizers it fails inside
-its patch for old DQN models (``KeyError: 'policy.optimizer'``), and without ``pytorch_variables.pth`` it loads with
-the entropy temperature back at its initial value and says nothing. ``check_model_file`` names the missing parts first.
+its patch for old DQN models (``KeyError: 'policy.optimizer'``), and without ``pytorch_variables.pth`` a learned
+entropy temperature comes back at its initial value, with no word. ``check_model_file`` names the missing parts first.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ import zipfile
 
 from stable_baselines3.common.save_util import open_path
 
-# What ``save()`` writes beside the policy's weights: the settings (JSON) and the torch variables (the temperature)
+from sb3_moorl.moorl.arguments import learns_temperature
+
+# What ``save()`` writes beside the state dicts: the settings (JSON) and the torch variables (the temperature)
 _DATA = "data"
 _TORCH_VARIABLES = "pytorch_variables.pth"
 
@@ -35,7 +37,8 @@ def torch_save_params(learns_ent_coef: bool) -> tuple[list[str], list[str]]:
 
 def check_model_file(path: str | pathlib.Path | io.BufferedIOBase) -> None:
     """
-    Refuse a MOORL model file that lacks a part ``save()`` writes, naming the parts and the fix.
+    Refuse a MOORL model file that lacks a part ``save()`` writes (any of them: a file without one was cut short
+    or edited), naming the parts and the fix.
 
     A file that is not a zip, or a zip saved by another algorithm, is left to ``load()``, whose errors name it.
     A file object is left at its position.
@@ -43,11 +46,12 @@ def check_model_file(path: str | pathlib.Path | io.BufferedIOBase) -> None:
     :param path: What ``MOORL.load`` was given: a path (``.zip`` may be left out) or a file object
     """
     file = open_path(path, "r", verbose=0, suffix="zip")
+    name = getattr(file, "name", None)  # the path opened, ".zip" added where it was left out
     start = file.tell()
     try:
         with zipfile.ZipFile(file) as archive:
             names = set(archive.namelist())
-            data_json = archive.read(_DATA).decode() if _DATA in names else None
+            data_bytes = archive.read(_DATA) if _DATA in names else None
     except zipfile.BadZipFile:
         return
     finally:
@@ -55,18 +59,21 @@ def check_model_file(path: str | pathlib.Path | io.BufferedIOBase) -> None:
             file.seek(start)
         else:
             file.close()
-    where = f"The model file {getattr(path, 'name', path)}"
-    fix = "It was cut short or edited: load an intact copy (or an earlier checkpoint), or save the model again."
-    if data_json is None:
-        raise ValueError(f"{where} has no '{_DATA}' part (the algorithm's settings). {fix}")
+    where = "The model file" + (f" {name}" if isinstance(name, str) else "")
+    fix = "load an intact copy (or an earlier checkpoint), or save the model again."
+    if data_bytes is None:
+        raise ValueError(
+            f"{where} has no '{_DATA}' part (the algorithm's settings): it is not a model saved by save() (a torch "
+            f".pth file is a zip too), or it was cut short. For a model cut short, {fix}"
+        )
     try:
-        data = json.loads(data_json)
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{where} has a '{_DATA}' part that is not JSON ({error}). {fix}") from error
+        data = json.loads(data_bytes.decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        not_json = f"{where} has a '{_DATA}' part that is not JSON ({error}): it was edited or damaged"
+        raise ValueError(f"{not_json}; {fix}") from error
     if not isinstance(data, dict) or "inner_steps" not in data:
         return  # not a MOORL model: load() names the algorithm that saved it
-    ent_coef = data.get("ent_coef")
-    state_dicts, _ = torch_save_params(isinstance(ent_coef, str) and ent_coef.startswith("auto"))
-    missing = [part for part in [*(f"{name}.pth" for name in state_dicts), _TORCH_VARIABLES] if part not in names]
+    state_dicts, _ = torch_save_params(learns_temperature(data.get("ent_coef")))
+    missing = [part for part in [*(f"{state_dict}.pth" for state_dict in state_dicts), _TORCH_VARIABLES] if part not in names]
     if missing:
-        raise ValueError(f"{where} lacks {', '.join(missing)}, which MOORL.save() writes. {fix}")
+        raise ValueError(f"{where} lacks {', '.join(missing)}, which MOORL.save() writes: it was cut short or edited; {fix}")

@@ -20,7 +20,7 @@ from torch.nn import functional as F
 from sb3_moorl.checkpoints import CompactReplayBufferMixin
 from sb3_moorl.moorl.arguments import MetaUpdateNetworks, NStepDictObservationError, SamplingMode, TargetUpdateSource
 from sb3_moorl.moorl.arguments import CHECKED_ARGUMENTS, check_arguments, check_n_step_observations, initial_temperature
-from sb3_moorl.moorl.arguments import is_configured_n_step_buffer, target_entropy_of
+from sb3_moorl.moorl.arguments import is_configured_n_step_buffer, learns_temperature, target_entropy_of
 from sb3_moorl.moorl.model_file import check_model_file, torch_save_params
 from sb3_moorl.moorl.policies import CnnPolicy, MlpPolicy, MOORLPolicy, MultiInputPolicy, fast_optimizer_kwargs
 from sb3_moorl.moorl.schedule import MetaScheduleMixin
@@ -265,7 +265,7 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
         self._meta_buffers = self.policy.meta_buffers()
         self._inner_buffers = self.policy.inner_buffers()
         self.target_entropy = target_entropy_of(self.target_entropy, self.action_space)  # 'auto': the paper's -dim(A) / 2
-        if isinstance(self.ent_coef, str) and self.ent_coef.startswith("auto"):
+        if learns_temperature(self.ent_coef):
             init_value = initial_temperature(self.ent_coef)  # 'auto': the paper's 1.0
             # Optimize the log of the entropy coeff, see https://github.com/rail-berkeley/softlearning/issues/37
             self.log_ent_coef = th.log(th.ones(1, device=self.device) * init_value).requires_grad_(True)
@@ -476,7 +476,8 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
 
         :param offline_dataset: attach this dataset instead of the one the model was trained with
         """
-        check_model_file(path)  # before SB3, which restores whichever parts the file holds
+        if cls._get_torch_save_params is MOORL._get_torch_save_params:  # a subclass may save other parts
+            check_model_file(path)  # before SB3, which restores whichever parts the file holds
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         if "_first_learn_total" in model.__dict__:
             # Saved before issue #36, under the name of what the default horizon was then

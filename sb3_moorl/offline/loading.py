@@ -49,7 +49,7 @@ def load_minari_dataset(
     :return: the dataset handle (reads metadata only, no transitions)
     """
     check_dataset_id_form(dataset_id)
-    if download and not (get_dataset_path(dataset_id) / "data").exists():
+    if download and not is_local_id(dataset_id) and not (get_dataset_path(dataset_id) / "data").exists():
         try:
             minari.download_dataset(dataset_id)
         except ValueError:
@@ -64,12 +64,11 @@ def load_minari_dataset(
     try:
         dataset = minari.load_dataset(dataset_id)
     except FileNotFoundError as error:
-        where = f"Offline dataset '{dataset_id}' is not in the local Minari store ({minari_store()})."
-        if is_local_id(dataset_id):
-            fix = f"{how_to_get(dataset_id)}, or point the MINARI_DATASETS_PATH environment variable at a folder that holds it"
-        else:
-            fix = f"download it with `minari download {dataset_id}` (or pass `download_dataset=True`), {_OFFLINE_WAYS}"
-        raise FileNotFoundError(f"{where} {fix[0].upper()}{fix[1:]}.") from error
+        fix = how_to_get(dataset_id) + ("" if is_local_id(dataset_id) else ", pass `download_dataset=True`")
+        raise FileNotFoundError(
+            f"Offline dataset '{dataset_id}' is not in the local Minari store ({minari_store()}). {fix[0].upper()}{fix[1:]}, "
+            "or point the MINARI_DATASETS_PATH environment variable at a folder that holds it."
+        ) from error
     except json.JSONDecodeError as error:
         metadata_file = get_dataset_path(dataset_id) / "data" / "metadata.json"
         raise ValueError(
@@ -92,9 +91,7 @@ def load_minari_dataset(
 
 def damaged_copy_fix(dataset_id: str) -> str:
     """The fix for a dataset copy that cannot be read as it is (cut short, edited by hand)."""
-    if is_local_id(dataset_id):
-        return f"The copy may be incomplete or edited by hand: {how_to_get(dataset_id)} again."
-    return f"The copy may be incomplete or edited by hand: download it again (`minari download {dataset_id}`) or rebuild it."
+    return f"The copy may be incomplete or edited by hand: {how_to_get(dataset_id)} again."
 
 
 def unreadable_data_file(dataset: MinariDataset, error: OSError) -> OSError:

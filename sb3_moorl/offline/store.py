@@ -42,11 +42,11 @@ def how_to_get(dataset_id: str) -> str:
     build it or copy it.
 
     :param dataset_id: Minari dataset id
-    :return: A clause that starts in lower case, e.g. "download it (`minari download mujoco/hopper/medium-v0`)"
+    :return: A clause that starts in lower case, e.g. "download it (`minari download mujoco/hopper/medium-v0`) or ..."
     """
     if is_local_id(dataset_id):
         return (
             f"build it (`python -m sb3_moorl.datasets collect ...`) or copy it from the machine that built it "
             f"({LOCAL_NAMESPACE}/ datasets are built, not downloaded)"
         )
-    return f"download it (`minari download {dataset_id}`)"
+    return f"download it (`minari download {dataset_id}`) or build it (`python -m sb3_moorl.datasets collect ...`)"

@@ -185,9 +185,7 @@ class MOORLExperimentManager(ExperimentManager):
         if self.dataset is not None and self.dataset.has_reference_scores:
             from sb3_moorl.callbacks import NormalizedScoreEvalCallback
 
-            eval_callback: EvalCallback = NormalizedScoreEvalCallback(
-                eval_env, ref_min_score=self.dataset.ref_min_score, ref_max_score=self.dataset.ref_max_score, **eval_kwargs
-            )
+            eval_callback: EvalCallback = NormalizedScoreEvalCallback(eval_env, dataset=self.dataset.dataset_id, **eval_kwargs)
         else:
             eval_callback = EvalCallback(eval_env, **eval_kwargs)
         self.callbacks.append(eval_callback)

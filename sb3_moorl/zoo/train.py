@@ -114,7 +114,7 @@ def _trained_agent(zoo_argv: Sequence[str]) -> str | None:
 
 def _check_dataset_stored(dataset_id: str, dataset: DatasetInfo | None, download: bool) -> None:
     """Training reads the dataset at its start: say so now, before RL Zoo makes the run's folder."""
-    if dataset is None and not download:
+    if dataset is None and (not download or is_local_id(dataset_id)):  # no remote holds a local/ dataset
         raise FileNotFoundError(
             f"Offline dataset {dataset_id!r} is not in the local Minari store ({minari_store()}): check the id, "
             f"{how_to_get(dataset_id)}, or point MINARI_DATASETS_PATH at a folder that holds it"
