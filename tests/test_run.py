@@ -2,10 +2,11 @@
 
 import gymnasium as gym
 import gymnasium_robotics
+import minari
 import numpy as np
 import pytest
 import torch as th
-from conftest import CounterEnv, GoalEnv, ImageEnv, rollout_episodes
+from conftest import CounterEnv, GoalEnv, ImageEnv, rollout_episodes, write_episodes
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -117,6 +118,20 @@ def test_dataset_of_other_env(pendulum_dataset):
         model.learn(10)
 
 
+def test_a_dataset_set_offline_dataset_refuses_leaves_the_attached_one(pendulum_dataset):
+    """Nothing changes on an error: not the id, not the subset's episodes, not the buffer already read."""
+    _, part = minari.split_dataset(pendulum_dataset, sizes=[2, 1], seed=0)
+    model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=part, **SMALL)
+    model.learn(30)
+    attached = (model.offline_dataset_id, model.offline_dataset_episodes, model.offline_buffer)
+    env = gym.make("MountainCarContinuous-v0", max_episode_steps=20)
+    other = write_episodes("test/mc/random-v0", rollout_episodes(env, 1), env.observation_space, env.action_space, env=env)
+    with pytest.raises(ValueError, match="Observation space mismatch"):
+        model.set_offline_dataset(other)
+    assert (model.offline_dataset_id, model.offline_dataset_episodes, model.offline_buffer) == attached
+    assert attached[1] is not None and len(attached[1]) == 1
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="sampling_mode"):
         MOORL("MlpPolicy", "Pendulum-v1", sampling_mode="both")  # type: ignore[arg-type]
@@ -131,6 +146,19 @@ def test_bad_arguments():
             MOORL("MlpPolicy", "Pendulum-v1", ent_coef=ent_coef)
     with pytest.raises(ValueError, match=r"reward_shift with n-step returns.*gamma < 1"):
         MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="test/y-v0", n_steps=3, gamma=1.0, reward_shift=-1.0)
+    # NaN compares False with everything: it passed `meta_horizon < 1` and made the weights NaN at the first meta step
+    for meta_horizon in (float("nan"), 0, "300000"):
+        with pytest.raises(ValueError, match=r"meta_horizon must be a positive number of environment steps or None"):
+            MOORL("MlpPolicy", "Pendulum-v1", meta_horizon=meta_horizon)  # type: ignore[arg-type]
+    for meta_learning_rate in (float("nan"), float("inf"), -0.5):
+        with pytest.raises(ValueError, match=r"meta_learning_rate must be a finite number >= 0"):
+            MOORL("MlpPolicy", "Pendulum-v1", meta_learning_rate=meta_learning_rate)
+
+
+def test_overrides_given_to_load_are_checked_as_the_constructor_checks_them(tmp_path):
+    MOORL("MlpPolicy", "Pendulum-v1", **SMALL).save(tmp_path / "model")
+    with pytest.raises(ValueError, match=r"meta_horizon must be a positive number"):
+        MOORL.load(tmp_path / "model", meta_horizon=float("nan"))
 
 
 def test_the_reward_shift_check_reads_the_buffer_that_was_built():

@@ -74,8 +74,8 @@ def check_arguments(
         raise ValueError(f"sampling_mode must be one of {SAMPLING_MODES}, got {sampling_mode!r}.")
     if meta_update_networks not in ("actor_critic", "critic", "actor"):
         raise ValueError(f"meta_update_networks must be 'actor_critic', 'critic' or 'actor', got {meta_update_networks!r}.")
-    if meta_horizon is not None and meta_horizon < 1:
-        raise ValueError(f"meta_horizon must be a positive number of environment steps or None, got {meta_horizon}.")
+    if meta_horizon is not None and not (_is_number(meta_horizon) and meta_horizon >= 1):  # NaN included
+        raise ValueError(f"meta_horizon must be a positive number of environment steps or None, got {meta_horizon!r}.")
     if target_update_source not in ("inner", "meta"):
         raise ValueError(f"target_update_source must be 'inner' or 'meta', got {target_update_source!r}.")
     if not 0.0 <= offline_ratio <= 1.0:
@@ -89,14 +89,15 @@ def check_arguments(
             f"meta_optimizer_class must be a torch optimizer class, e.g. th.optim.Adam, got {meta_optimizer_class!r}. "
             "The string form ('torch.optim.Adam') is for RL Zoo's YAML files."
         )
-    is_number = isinstance(meta_learning_rate, (int, float)) and not isinstance(meta_learning_rate, bool)
-    if not (is_number or callable(meta_learning_rate)):
+    if not (_is_number(meta_learning_rate) or callable(meta_learning_rate)):
         # The YAML's `lin_<start>` is turned into LinearSchedule(start, 0, 1) by the zoo only
         raise TypeError(
             f"meta_learning_rate must be a number or a schedule (a function of the progress remaining, e.g. "
             f"LinearSchedule(1.0, 0.0, 1.0) for the default anneal), got {meta_learning_rate!r}. The string form "
             "('lin_1.0') is for RL Zoo's YAML files."
         )
+    if _is_number(meta_learning_rate) and not 0 <= meta_learning_rate < float("inf"):  # NaN included
+        raise ValueError(f"meta_learning_rate must be a finite number >= 0 (the meta step size), got {meta_learning_rate}.")
     if "lr" in meta_optimizer_kwargs:
         raise ValueError(
             "meta_optimizer_kwargs must not set 'lr': the meta step size is `meta_learning_rate` (a number or a "
@@ -142,6 +143,10 @@ def is_configured_n_step_buffer(
         and replay_buffer_kwargs.get("n_steps") == n_steps
         and replay_buffer_kwargs.get("gamma") == gamma
     )
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 def learns_temperature(ent_coef: Any) -> TypeGuard[str]:

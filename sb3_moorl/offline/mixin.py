@@ -127,15 +127,21 @@ class OfflineDatasetMixin(_Algorithm):
         """
         Attach (or replace, or with None remove) the offline dataset. It is read at the next ``learn()``.
 
-        :param offline_dataset: a Minari dataset id, a ``MinariDataset``, or None
+        :param offline_dataset: a Minari dataset id, a ``MinariDataset``, or None. One that is refused (other spaces,
+            ...) leaves the model with the dataset it had.
         """
+        attached = (self._offline_dataset, self.offline_buffer, self.offline_dataset_episodes, self.offline_dataset_id)
         self._offline_dataset = None
         self.offline_buffer = None
         self.offline_dataset_episodes = None
-        self.offline_dataset_id = self._resolve_dataset(offline_dataset)
-        self._check_arguments()
-        if self._offline_dataset is not None:
-            self._check_dataset_spaces(self._offline_dataset)
+        try:
+            self.offline_dataset_id = self._resolve_dataset(offline_dataset)
+            self._check_arguments()
+            if self._offline_dataset is not None:
+                self._check_dataset_spaces(self._offline_dataset)
+        except Exception:
+            self._offline_dataset, self.offline_buffer, self.offline_dataset_episodes, self.offline_dataset_id = attached
+            raise
 
     def _check_dataset_spaces(self, dataset: MinariDataset) -> None:
         """Check the dataset's spaces (metadata only) against the model's; raise a clear error on a mismatch."""
