@@ -2,6 +2,7 @@
 
 import inspect
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -336,6 +337,16 @@ def test_a_continued_model_that_downloads_its_dataset(tmp_path):
     plain.save(tmp_path / "plain.zip")
     with pytest.raises(FileNotFoundError, match="not in the local Minari store"):
         prepare_experiment(["--env", "Pendulum-v1", "-i", str(tmp_path / "plain.zip")])
+
+
+def test_a_model_path_of_i_that_is_no_model_is_named(tmp_path):
+    """Not "give the experiment's --dataset" (the path was dropped), nor zipfile's traceback."""
+    for path, said in ((tmp_path / "missing.zip", "does not exist"), (tmp_path, "is not a .zip file")):
+        with pytest.raises(FileNotFoundError, match=rf"-i {re.escape(str(path))}: {said}\. RL Zoo continues a run"):
+            prepare_experiment(["-i", str(path)])
+    (tmp_path / "garbage.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"garbage\.zip is not a model saved by SB3: it is not a zip file"):
+        prepare_experiment(["-i", str(tmp_path / "garbage.zip")])
 
 
 def test_environment_arguments_from_dataset():

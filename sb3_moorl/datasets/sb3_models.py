@@ -56,16 +56,22 @@ def read_model_data(path: str) -> dict[str, Any]:
 
     :param path: Path to the ``.zip`` model file
     :return: The decoded ``data`` entry (values SB3 could not serialise as JSON are its own descriptions of them)
+    :raises ValueError: for a file that is not a zip, or a zip without a ``data`` entry (not a model SB3 saved)
     """
-    with zipfile.ZipFile(path) as archive:
-        return json.loads(archive.read("data"))
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return json.loads(archive.read("data"))
+    except zipfile.BadZipFile as error:
+        raise ValueError(f"{path} is not a model saved by SB3: it is not a zip file ({error})") from error
+    except KeyError as error:
+        raise ValueError(f"{path} is not a model saved by SB3, or it was cut short: it has no 'data' entry") from error
 
 
 def _saved_shapes(path: str) -> tuple[Any, Any]:
     """Shapes of the observation and action spaces recorded in an SB3 model file (None where unknown)."""
     try:
         data = read_model_data(path)
-    except (KeyError, ValueError, zipfile.BadZipFile):
+    except ValueError:
         return None, None
 
     def shape(key: str) -> Any:
@@ -93,7 +99,7 @@ def check_algorithm(path: str, algo: str) -> None:
     """
     try:
         policy_class = read_model_data(path).get("policy_class")
-    except (KeyError, ValueError, zipfile.BadZipFile):
+    except ValueError:  # not a model: loading it says so
         return
     saved = policy_class.get("__module__") if isinstance(policy_class, dict) else None
     classes = _algorithm_classes()

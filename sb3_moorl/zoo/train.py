@@ -105,11 +105,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _trained_agent(zoo_argv: Sequence[str]) -> str | None:
-    """The model file RL Zoo's ``-i`` / ``--trained-agent`` continues, where it exists."""
+    """The model file RL Zoo's ``-i`` / ``--trained-agent`` continues, None without ``-i``."""
     parser = argparse.ArgumentParser(add_help=False)  # allow_abbrev, as RL Zoo's own parser
     parser.add_argument("-i", "--trained-agent", default="")
     path = parser.parse_known_args(zoo_argv)[0].trained_agent
-    return path if path.endswith(".zip") and os.path.isfile(path) else None
+    if not path:
+        return None
+    if not (path.endswith(".zip") and os.path.isfile(path)):  # RL Zoo's rule, said before its dataset is looked for
+        where = "is not a .zip file" if os.path.exists(path) else "does not exist"
+        raise FileNotFoundError(f"-i {path}: {where}. RL Zoo continues a run from its model, e.g. logs/moorl/<run>/<env>.zip")
+    return path
 
 
 def _check_dataset_stored(dataset_id: str, dataset: DatasetInfo | None, download: bool) -> None:
