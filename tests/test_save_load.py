@@ -243,6 +243,14 @@ def test_load_model_saved_before_the_counters_changed(tmp_path):
     assert not hasattr(loaded, "_n_meta_updates")
 
 
+def test_train_after_load_without_its_replay_buffer_says_to_load_it(tmp_path):
+    """Not numpy's "high <= 0" from an empty buffer, and not only on the draws that pick the online buffer."""
+    MOORL("MlpPolicy", "Pendulum-v1", **SMALL).learn(30).save(tmp_path / "model")
+    loaded = MOORL.load(tmp_path / "model")
+    with pytest.raises(ValueError, match=r"online replay buffer is empty.*model\.load_replay_buffer\(path\)"):
+        loaded.train(gradient_steps=2, batch_size=16)
+
+
 def test_train_after_load_uses_the_offline_data(pendulum_dataset, tmp_path):
     """``train()`` called directly on a loaded model reads its dataset, as ``learn()`` does, and samples from it."""
     model = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset="test/pendulum/random-v0", offline_ratio=1.0, **SMALL)

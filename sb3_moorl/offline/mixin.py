@@ -193,6 +193,11 @@ class OfflineDatasetMixin(_Algorithm):
         assert self.replay_buffer is not None
         if offline and self.offline_buffer is not None:
             return self.offline_buffer.sample(n_samples, env=self._vec_normalize_env)
+        if self.replay_buffer.size() == 0:  # numpy's "high <= 0" otherwise, and only when the online buffer is picked
+            raise ValueError(
+                "The online replay buffer is empty, and train() draws from it: on a loaded model, load its replay "
+                "buffer first (model.load_replay_buffer(path)), or train with learn()."
+            )
         return self.replay_buffer.sample(n_samples, env=self._vec_normalize_env)
 
     def _sample_mixed(self, n_batches: int, n_offline: int, n_online: int) -> Samples:
