@@ -184,6 +184,25 @@ def test_checking_a_file_object_leaves_it_where_it_was(tmp_path):
     )
 
 
+@pytest.mark.parametrize(
+    ("saved", "given", "named"),
+    [
+        (dict(), dict(ent_coef=0.2), r"ent_coef=0\.2 \(saved with 'auto': only a learned one has an optimizer\)"),
+        (dict(ent_coef=0.1), dict(ent_coef="auto"), r"ent_coef='auto' \(saved with 0\.1"),
+        (dict(), dict(meta_update_networks="critic"), r"meta_update_networks='critic' \(saved with 'actor_critic'"),
+        (dict(), dict(meta_optimizer_class=th.optim.Adam), r"meta_optimizer_class=Adam \(saved with SGD\)"),
+    ],
+)
+def test_load_arguments_that_build_other_optimizers_are_refused(saved, given, named, tmp_path):
+    """SB3 failed inside its DQN patch (``KeyError: 'policy.optimizer'``), or at the first meta step (``'betas'``)."""
+    MOORL("MlpPolicy", "Pendulum-v1", **saved, **SMALL).save(tmp_path / "model")
+    with pytest.raises(ValueError, match=rf"MOORL\.load\(\) was given {named}.*Load it without these arguments"):
+        MOORL.load(tmp_path / "model", **given)
+    # the same optimizers: loaded
+    same = dict(ent_coef="auto_0.5") if "ent_coef" in given and not saved else {}
+    MOORL.load(tmp_path / "model", meta_update_networks="actor_critic", meta_optimizer_class=th.optim.SGD, **same)
+
+
 def test_a_subclass_that_saves_other_parts_loads_them(tmp_path):
     """The parts check is MOORL's: a subclass with its own ``_get_torch_save_params`` is left to SB3's exact match."""
 

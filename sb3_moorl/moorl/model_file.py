@@ -12,8 +12,10 @@ import io
 import json
 import pathlib
 import zipfile
+from collections.abc import Mapping
+from typing import Any
 
-from stable_baselines3.common.save_util import open_path
+from stable_baselines3.common.save_util import json_to_data, open_path
 
 from sb3_moorl.moorl.arguments import learns_temperature
 
@@ -35,15 +37,38 @@ def torch_save_params(learns_ent_coef: bool) -> tuple[list[str], list[str]]:
     return state_dicts, ["ent_coef_tensor"]
 
 
-def check_model_file(path: str | pathlib.Path | io.BufferedIOBase) -> None:
+def _overrides_that_do_not_fit(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> list[str]:
+    """``load()`` arguments that build other optimizers than those whose states were saved (SB3 then fails inside its
+    DQN patch, ``KeyError: 'policy.optimizer'``, or at the first meta step, ``KeyError: 'betas'``)."""
+    misfits = []
+    saved_ent_coef = data.get("ent_coef")
+    if "ent_coef" in overrides and learns_temperature(overrides["ent_coef"]) != learns_temperature(saved_ent_coef):
+        learned = "only a learned one has an optimizer"
+        misfits.append(f"ent_coef={overrides['ent_coef']!r} (saved with {saved_ent_coef!r}: {learned})")
+    if "meta_update_networks" in overrides and overrides["meta_update_networks"] != data.get("meta_update_networks"):
+        misfits.append(
+            f"meta_update_networks={overrides['meta_update_networks']!r} (saved with {data.get('meta_update_networks')!r}: "
+            "the meta optimizer's parameters)"
+        )
+    if "meta_optimizer_class" in overrides and "meta_optimizer_class" in data:
+        saved_class = json_to_data(json.dumps({"saved": data["meta_optimizer_class"]}))["saved"]
+        if overrides["meta_optimizer_class"] is not saved_class:
+            name = getattr(saved_class, "__name__", saved_class)
+            misfits.append(f"meta_optimizer_class={overrides['meta_optimizer_class'].__name__} (saved with {name})")
+    return misfits
+
+
+def check_model_file(path: str | pathlib.Path | io.BufferedIOBase, overrides: Mapping[str, Any] | None = None) -> None:
     """
     Refuse a MOORL model file that lacks a part ``save()`` writes (any of them: a file without one was cut short
-    or edited), naming the parts and the fix.
+    or edited), naming the parts and the fix, and ``load()`` arguments that build optimizers the saved states do
+    not fit.
 
     A file that is not a zip, or a zip saved by another algorithm, is left to ``load()``, whose errors name it.
     A file object is left at its position.
 
     :param path: What ``MOORL.load`` was given: a path (``.zip`` may be left out) or a file object
+    :param overrides: The attributes ``load()`` was given to change (its ``**kwargs``)
     """
     file = open_path(path, "r", verbose=0, suffix="zip")
     name = getattr(file, "name", None)  # the path opened, ".zip" added where it was left out
@@ -77,3 +102,9 @@ def check_model_file(path: str | pathlib.Path | io.BufferedIOBase) -> None:
     missing = [part for part in [*(f"{state_dict}.pth" for state_dict in state_dicts), _TORCH_VARIABLES] if part not in names]
     if missing:
         raise ValueError(f"{where} lacks {', '.join(missing)}, which MOORL.save() writes: it was cut short or edited; {fix}")
+    misfits = _overrides_that_do_not_fit(data, overrides or {})
+    if misfits:
+        raise ValueError(
+            f"MOORL.load() was given {'; '.join(misfits)}: the optimizer states saved in {name or 'the model file'} "
+            "are for the model as it was saved. Load it without these arguments; to change them, train a new model."
+        )

@@ -477,7 +477,7 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
         :param offline_dataset: attach this dataset instead of the one the model was trained with
         """
         if cls._get_torch_save_params is MOORL._get_torch_save_params:  # a subclass may save other parts
-            check_model_file(path)  # before SB3, which restores whichever parts the file holds
+            check_model_file(path, kwargs)  # before SB3, which restores whichever parts the file holds
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         if "_first_learn_total" in model.__dict__:
             # Saved before issue #36, under the name of what the default horizon was then
