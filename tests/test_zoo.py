@@ -245,6 +245,25 @@ def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_
     assert os.path.basename(third.save_path).startswith("Pendulum-v1__test-pendulum-random-v0_")
 
 
+def test_continuing_keeps_the_subset_and_names_what_the_entry_changes(pendulum_dataset, tmp_path):
+    """RL Zoo's -i loads the model with the entry's hyperparameters: said, not silent; the model's episodes are kept."""
+    _, part = minari.split_dataset(pendulum_dataset, sizes=[2, 1], seed=0)
+    first = MOORL("MlpPolicy", "Pendulum-v1", offline_dataset=part, inner_steps=2, learning_starts=10, batch_size=16)
+    first.learn(20)
+    first_model = str(tmp_path / "first" / "model.zip")
+    first.save(first_model)
+    params = ["-params", "learning_starts:10", "batch_size:16", "meta_horizon:100"]
+    changed = r"differ from the model's: .*inner_steps=4 \(the model's: 2\).*To keep the model's, pass them with -params"
+    with pytest.warns(UserWarning, match=changed) as said:
+        manager = run_train(["-n", "20", "--eval-freq", "-1", "-f", str(tmp_path), *QUICK, *params, "-i", first_model])
+    assert manager is not None
+    message = next(str(warning.message) for warning in said if "differ from the model's" in str(warning.message))
+    assert "batch_size" not in message and "target_entropy" not in message  # the same, and 'auto' as saved
+    continued = MOORL.load(os.path.join(manager.save_path, f"{manager.env_name}.zip"))
+    assert continued.inner_steps == 4 and continued.offline_dataset_id == "test/pendulum/random-v0"
+    assert continued.offline_dataset_episodes == first.offline_dataset_episodes and part.total_episodes == 1
+
+
 def test_eval_env_kwargs_go_on_top_of_the_training_ones(pendulum_dataset, tmp_path):
     """--eval-env-kwargs changes the evaluation environment, without dropping the task's arguments (RL Zoo replaces)."""
     common = ["--dataset", "test/pendulum/random-v0", "-n", "20", "-params", "learning_starts:10", "-f", str(tmp_path)]

@@ -1,6 +1,7 @@
 """RL Zoo's ExperimentManager for MOORL: runs named by (environment, dataset), normalised-score evaluation."""
 
 import os
+import warnings
 from typing import Any, cast
 
 import optuna
@@ -12,7 +13,10 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import get_latest_run_id
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_moorl.datasets.sb3_models import read_model_data
+from sb3_moorl.moorl.arguments import target_entropy_of
 from sb3_moorl.zoo.distributed import (
     DEFAULT_HEARTBEAT_INTERVAL,
     create_storage,
@@ -154,6 +158,33 @@ class MOORLExperimentManager(ExperimentManager):
             normalize = _saved_config(first_run).get("normalize", True)
             hyperparams["normalize"] = saved_hyperparams["normalize"] = normalize
         return hyperparams, saved_hyperparams
+
+    def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
+        saved = read_model_data(self.trained_agent)
+        if hyperparams.get("offline_dataset") == saved.get("offline_dataset_id"):
+            # The model's own dataset: load() keeps the subset of its episodes it trained on, where
+            # load(offline_dataset=...) would attach the whole dataset
+            del hyperparams["offline_dataset"]
+        # RL Zoo's -i loads the model with the entry's hyperparameters (and -params): say which ones that changes
+        plain = (bool, int, float, str)
+        as_saved = dict(hyperparams)
+        if "target_entropy" in as_saved:  # saved as the number 'auto' stands for
+            as_saved["target_entropy"] = target_entropy_of(as_saved["target_entropy"], env.action_space)
+        changed = [
+            f"{name}={hyperparams[name]!r} (the model's: {saved[name]!r})"
+            for name, value in as_saved.items()
+            if name not in ("policy", "policy_kwargs")
+            and isinstance(value, plain)
+            and isinstance(saved.get(name), plain)
+            and value != saved[name]
+        ]
+        if changed:
+            warnings.warn(
+                f"-i goes on with the hyperparameters of the entry and -params, as RL Zoo's -i does, where they differ "
+                f"from the model's: {', '.join(changed)}. To keep the model's, pass them with -params.",
+                stacklevel=2,
+            )
+        return super()._load_pretrained_agent(hyperparams, env)
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> tuple[dict[str, Any], Any, Any, Any]:
         hyperparams, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(hyperparams)
