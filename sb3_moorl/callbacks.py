@@ -2,20 +2,41 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import ArrayLike
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_moorl.datasets.envs import spec_differences
 from sb3_moorl.datasets.scoring import check_reference_scores, get_reference_scores, normalized_score
+from sb3_moorl.offline.loading import dataset_id_of, load_minari_dataset
 
 if TYPE_CHECKING:
     import minari
 
 __all__ = ["NormalizedScoreEvalCallback", "get_reference_scores"]
+
+
+def _task_mismatch(dataset: minari.MinariDataset, eval_env: VecEnv) -> str | None:
+    """How the evaluation environment differs from the task of a dataset's scores (its evaluation environment's)."""
+    eval_spec = dataset.storage.metadata.get("eval_env_spec")
+    task = EnvSpec.from_json(eval_spec) if isinstance(eval_spec, str) else dataset.env_spec
+    spec = eval_env.get_attr("spec", indices=0)[0]
+    if task is None or spec is None:  # an environment without a spec: nothing to compare
+        return None
+    if spec.id != task.id:
+        return f"the evaluation environment is {spec.id}, not {task.id}"
+    differences = spec_differences(task, spec)
+    return (
+        f"the evaluation environment is {task.id} made with other arguments ({', '.join(differences)})"
+        if differences
+        else None
+    )
 
 
 class NormalizedScoreEvalCallback(EvalCallback):
@@ -90,7 +111,15 @@ class NormalizedScoreEvalCallback(EvalCallback):
         if dataset is not None:
             if ref_min_score is not None or ref_max_score is not None:
                 raise ValueError("Give either the reference scores or a dataset, not both")
+            dataset = load_minari_dataset(dataset) if isinstance(dataset, str) else dataset  # a missing id: how to get it
             ref_min_score, ref_max_score = get_reference_scores(dataset)
+            mismatch = _task_mismatch(dataset, self.eval_env)
+            if mismatch is not None:
+                warnings.warn(
+                    f"The reference scores of dataset {dataset_id_of(dataset)!r} are for its task, and {mismatch}: the "
+                    "normalised scores would not measure that task. Evaluate in the dataset's environment.",
+                    stacklevel=2,
+                )
         if ref_min_score is None or ref_max_score is None:
             raise ValueError("NormalizedScoreEvalCallback needs ref_min_score and ref_max_score, or a dataset with them")
         # Given by hand, swapped ones are refused; a dataset's are its own (the collector warned if they run backwards)

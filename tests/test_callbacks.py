@@ -1,6 +1,7 @@
 """Tests of NormalizedScoreEvalCallback."""
 
 import csv
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -9,6 +10,8 @@ from stable_baselines3 import A2C
 from stable_baselines3.common.callbacks import StopTrainingOnRewardThreshold
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
+
+from conftest import rollout_episodes
 
 from sb3_moorl.callbacks import NormalizedScoreEvalCallback, get_reference_scores
 from sb3_moorl.datasets import write_dataset
@@ -137,3 +140,22 @@ def test_positional_arguments_are_eval_callbacks():
         NormalizedScoreEvalCallback(CountingEnv(), None, None, 5, 100, None, None, True, False, 1, True, 0.0)  # type: ignore[misc]
     with pytest.raises(TypeError, match=r"pass the reference scores by keyword \(ref_min_score=\.\.\., ref_max_score"):
         NormalizedScoreEvalCallback(CountingEnv(), -1500.0, -150.0)  # type: ignore[arg-type]
+
+
+def test_a_dataset_scored_in_another_environment_is_named():
+    """Its reference scores are for its own task: scoring another environment, or the same one made otherwise, is said."""
+    env = gym.make("Pendulum-v1")
+    write_dataset("test/pendulum/refs-v0", rollout_episodes(env, 1), env, -1200.0, -150.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the dataset's own environment: nothing to say
+        NormalizedScoreEvalCallback(gym.make("Pendulum-v1"), dataset="test/pendulum/refs-v0", verbose=0)
+    other = (
+        r"'test/pendulum/refs-v0' are for its task, and the evaluation environment is MountainCarContinuous-v0, not Pendulum"
+    )
+    with pytest.warns(UserWarning, match=other):
+        NormalizedScoreEvalCallback(gym.make("MountainCarContinuous-v0"), dataset="test/pendulum/refs-v0", verbose=0)
+    with pytest.warns(
+        UserWarning,
+        match=r"is Pendulum-v1 made with other arguments \(g: <default> against 5\.0, max_episode_steps: 200 against 50\)",
+    ):
+        NormalizedScoreEvalCallback(gym.make("Pendulum-v1", g=5.0, max_episode_steps=50), dataset="test/pendulum/refs-v0")

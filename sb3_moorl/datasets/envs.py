@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
+from gymnasium.envs.registration import EnvSpec
 
 
 def ensure_env_registered(env_id: str) -> None:
@@ -21,6 +22,26 @@ def ensure_env_registered(env_id: str) -> None:
         gym.register_envs(gymnasium_robotics)
     except ImportError:  # pragma: no cover
         pass
+
+
+def spec_differences(first: EnvSpec, other: EnvSpec) -> list[str]:
+    """
+    How two environment specs of one id differ in the arguments that shape the task (dynamics, rewards, maze, time
+    limit; not ``render_mode``).
+
+    :return: One ``"<argument>: <first's> against <other's>"`` per argument that differs (``<default>``: not given,
+        the registration's value)
+    """
+    settings = [
+        {"max_episode_steps": spec.max_episode_steps, **{k: v for k, v in spec.kwargs.items() if k != "render_mode"}}
+        for spec in (first, other)
+    ]
+
+    def shown(values: dict[str, Any], key: str) -> str:
+        return repr(values[key]) if key in values else "<default>"
+
+    differ = sorted(key for key in settings[0].keys() | settings[1].keys() if settings[0].get(key) != settings[1].get(key))
+    return [f"{key}: {shown(settings[0], key)} against {shown(settings[1], key)}" for key in differ]
 
 
 def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:

@@ -16,7 +16,7 @@ from gymnasium.envs.registration import EnvSpec
 from minari.data_collector import EpisodeBuffer
 from minari.storage.datasets_root_dir import get_dataset_path
 
-from sb3_moorl.datasets.envs import ensure_env_registered
+from sb3_moorl.datasets.envs import ensure_env_registered, spec_differences
 from sb3_moorl.datasets.scoring import check_reference_scores, read_reference_scores
 from sb3_moorl.datasets.store import make_minari_store_absolute, minari_store
 from sb3_moorl.offline.buffer import actions_outside_bounds
@@ -359,15 +359,9 @@ def _check_same_environment(first: minari.MinariDataset, other: minari.MinariDat
         raise ValueError(f"Datasets {first.id!r} ({env_a}) and {other.id!r} ({env_b}) come from different environments")
     if first.env_spec is None or other.env_spec is None:
         return
-    settings_a = {"max_episode_steps": first.env_spec.max_episode_steps, **first.env_spec.kwargs}
-    settings_b = {"max_episode_steps": other.env_spec.max_episode_steps, **other.env_spec.kwargs}
-    differ = sorted(key for key in settings_a.keys() | settings_b.keys() if settings_a.get(key) != settings_b.get(key))
-    if differ:
-
-        def shown(settings: dict[str, Any], key: str) -> str:
-            return repr(settings[key]) if key in settings else "<default>"  # the registration's value
-
-        details = ", ".join(f"{key}: {shown(settings_a, key)} against {shown(settings_b, key)}" for key in differ)
+    differences = spec_differences(first.env_spec, other.env_spec)
+    if differences:
+        details = ", ".join(differences)
         raise ValueError(
             f"Datasets {first.id!r} and {other.id!r} come from {env_a} made with other arguments ({details}): "
             "their transitions follow other dynamics or rewards."
