@@ -61,6 +61,11 @@ def read_checkpoint(folder: str) -> dict[str, Any] | None:
     if name is None:
         return None
     path = os.path.join(folder, name)
+    if not os.path.isfile(os.path.join(path, STATE)):
+        raise FileNotFoundError(
+            f"Checkpoint folder {folder}: {LATEST!r} names {name}, which has no {STATE} (removed or moved by hand?). "
+            f"Put {name} back, or remove the folder to start the run again."
+        )
     with open(os.path.join(path, STATE)) as file:
         state = json.load(file)
     state["path"] = path
@@ -79,6 +84,11 @@ def write_checkpoint(folder: str, num_timesteps: int, save: Callable[[str], None
     :param state: JSON-serialisable state (``num_timesteps`` is added)
     :return: The new checkpoint's folder
     """
+    num_timesteps = int(num_timesteps)  # SB3's count may be a numpy integer
+    try:  # before save(): a state that JSON cannot hold fails now, not after minutes of saving
+        state_json = json.dumps({**state, "num_timesteps": num_timesteps})
+    except TypeError as error:
+        raise TypeError(f"Checkpoint state must be JSON-serialisable (plain numbers, str, lists, dicts): {error}") from error
     name = f"step_{num_timesteps}"
     if name == _latest_name(folder):
         # Another checkpoint at the same step (a resumed run that saves again at once): never written over the
@@ -89,7 +99,7 @@ def write_checkpoint(folder: str, num_timesteps: int, save: Callable[[str], None
     os.makedirs(path)
     save(path)
     with open(os.path.join(path, STATE), "w") as file:
-        json.dump({**state, "num_timesteps": num_timesteps}, file)
+        file.write(state_json)
     with open(os.path.join(folder, LATEST + ".tmp"), "w") as file:
         file.write(name)
     os.replace(os.path.join(folder, LATEST + ".tmp"), os.path.join(folder, LATEST))  # now the checkpoint is complete

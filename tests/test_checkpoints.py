@@ -1,7 +1,9 @@
 """The checkpoint folder of long runs: an interruption at any moment leaves the last complete checkpoint readable."""
 
 import os
+import shutil
 
+import numpy as np
 import pytest
 
 from sb3_moorl.checkpoints import read_checkpoint, remove_checkpoints, write_checkpoint
@@ -73,3 +75,23 @@ def test_removing_the_checkpoints_keeps_the_users_files(tmp_path):
     remove_checkpoints(str(folder))
     assert not folder.exists()
     remove_checkpoints(str(folder))  # nothing there: nothing to do
+
+
+def test_a_state_json_cannot_hold_is_refused_before_anything_is_saved(tmp_path):
+    """Not after the whole save() has run, leaving a step folder behind; a numpy step count is a step count."""
+    folder = str(tmp_path)
+    write_checkpoint(folder, 100, _save("at 100"), {"seed": 0})
+    with pytest.raises(TypeError, match=r"Checkpoint state must be JSON-serialisable .*float32"):
+        write_checkpoint(folder, 200, _save("at 200"), {"score": np.float32(1.5)})
+    assert sorted(os.listdir(folder)) == ["latest", "step_100"]
+    write_checkpoint(folder, np.int64(300), _save("at 300"), {"seed": 0})  # type: ignore[arg-type]
+    checkpoint = read_checkpoint(folder)
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 300 and type(checkpoint["num_timesteps"]) is int
+
+
+def test_a_latest_that_names_a_removed_checkpoint_says_so(tmp_path):
+    folder = str(tmp_path)
+    write_checkpoint(folder, 100, _save("at 100"), {"seed": 0})
+    shutil.rmtree(os.path.join(folder, "step_100"))
+    with pytest.raises(FileNotFoundError, match=r"'latest' names step_100, which has no state\.json .*Put step_100 back"):
+        read_checkpoint(folder)
