@@ -127,6 +127,8 @@ def test_reference_scores_from_dataset():
         NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=0.0, ref_max_score=1.0, dataset=dataset)
     with pytest.raises(ValueError, match="differ"):
         NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=1.0, ref_max_score=1.0)
+    with pytest.raises(TypeError, match=r"Reference scores must be numbers, got ref_min_score='-1200'"):
+        NormalizedScoreEvalCallback(CountingEnv(), ref_min_score="-1200", ref_max_score=1.0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"ref_min_score 1\.0 \(the random policy's return\) is above ref_max_score 0\.0"):
         NormalizedScoreEvalCallback(CountingEnv(), ref_min_score=1.0, ref_max_score=0.0)  # swapped: scores upside down
 

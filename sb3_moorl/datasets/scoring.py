@@ -40,7 +40,12 @@ def check_reference_scores(ref_min_score: float | None, ref_max_score: float | N
     :param require_order: Refuse ``ref_min_score > ref_max_score``; False where they may be measured (an untrained
         teacher can be worse than random, and the collector warns about it)
     """
-    if not all(np.isfinite(score) for score in (ref_min_score, ref_max_score) if score is not None):
+    given = [score for score in (ref_min_score, ref_max_score) if score is not None]
+    if not all(isinstance(score, (int, float, np.integer, np.floating)) and not isinstance(score, bool) for score in given):
+        raise TypeError(
+            f"Reference scores must be numbers, got ref_min_score={ref_min_score!r}, ref_max_score={ref_max_score!r}"
+        )
+    if not all(np.isfinite(score) for score in given):
         raise ValueError(
             f"Reference scores must be finite numbers, got ref_min_score={ref_min_score}, ref_max_score={ref_max_score}"
         )
