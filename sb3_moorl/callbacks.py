@@ -7,7 +7,6 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.registration import EnvSpec
 from numpy.typing import ArrayLike
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecEnv
@@ -18,15 +17,22 @@ from sb3_moorl.offline.loading import dataset_id_of, load_minari_dataset
 
 if TYPE_CHECKING:
     import minari
+    from gymnasium.envs.registration import EnvSpec
 
 __all__ = ["NormalizedScoreEvalCallback", "get_reference_scores"]
 
 
 def _task_mismatch(dataset: minari.MinariDataset, eval_env: VecEnv) -> str | None:
-    """How the evaluation environment differs from the task of a dataset's scores (its evaluation environment's)."""
-    eval_spec = dataset.storage.metadata.get("eval_env_spec")
-    task = EnvSpec.from_json(eval_spec) if isinstance(eval_spec, str) else dataset.env_spec
-    spec = eval_env.get_attr("spec", indices=0)[0]
+    """
+    :return: How the evaluation environment differs from the task of a dataset's scores (its evaluation
+        environment's, else its own), None where it does not or a spec is missing
+    """
+    # Minari keeps the evaluation environment's spec apart (parsed, old gymnasium layouts included), as the zoo reads it
+    task: EnvSpec | None = getattr(dataset, "_eval_env_spec", None) or dataset.env_spec
+    try:
+        spec = eval_env.get_attr("spec", indices=0)[0]
+    except Exception:  # a VecEnv that cannot send its spec (unpicklable arguments, ...): nothing to compare
+        return None
     if task is None or spec is None:  # an environment without a spec: nothing to compare
         return None
     if spec.id != task.id:

@@ -10,6 +10,7 @@ from stable_baselines3 import A2C
 from stable_baselines3.common.callbacks import StopTrainingOnRewardThreshold
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from conftest import rollout_episodes
 
@@ -151,6 +152,9 @@ def test_a_dataset_scored_in_another_environment_is_named():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the dataset's own environment: nothing to say
         NormalizedScoreEvalCallback(gym.make("Pendulum-v1"), dataset="test/pendulum/refs-v0", verbose=0)
+        # the default given by hand, rendering, normalised observations: the same task
+        same_task = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1", g=10.0, render_mode="rgb_array")]))
+        NormalizedScoreEvalCallback(same_task, dataset="test/pendulum/refs-v0", verbose=0)
     other = (
         r"'test/pendulum/refs-v0' are for its task, and the evaluation environment is MountainCarContinuous-v0, not Pendulum"
     )
@@ -158,6 +162,7 @@ def test_a_dataset_scored_in_another_environment_is_named():
         NormalizedScoreEvalCallback(gym.make("MountainCarContinuous-v0"), dataset="test/pendulum/refs-v0", verbose=0)
     with pytest.warns(
         UserWarning,
-        match=r"is Pendulum-v1 made with other arguments \(g: <default> against 5\.0, max_episode_steps: 200 against 50\)",
+        match=r"is Pendulum-v1 made with other arguments \(g: 10\.0 \(default\) against 5\.0, max_episode_steps: 200 "
+        r"against 50\)",
     ):
         NormalizedScoreEvalCallback(gym.make("Pendulum-v1", g=5.0, max_episode_steps=50), dataset="test/pendulum/refs-v0")

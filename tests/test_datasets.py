@@ -368,7 +368,7 @@ def test_collect_sb3_policy_qualities(sac_pendulum):
     collect_dataset(
         "Pendulum-v1", None, n_steps=200, dataset_id="test/p/low-gravity-v0", quality="random", env_kwargs={"g": 2.0}, **FAST
     )
-    with pytest.raises(ValueError, match=r"Pendulum-v1 made with other arguments \(g: <default> against 2\.0\)"):
+    with pytest.raises(ValueError, match=r"Pendulum-v1 made with other arguments \(g: 10\.0 \(default\) against 2\.0\)"):
         combine_datasets(["test/p/cut-v0", "test/p/low-gravity-v0"], "test/p/other-v0")
     # a source named twice (its episodes written twice), reference scores swapped: refused before the sources are read
     with pytest.raises(ValueError, match=r"'test/p/cut-v0' named more than once: its episodes would be written twice"):

@@ -1,6 +1,7 @@
 """save / load: same predictions, learned state survives, training goes on with the dataset re-attached."""
 
 import io
+import json
 import re
 import shutil
 import zipfile
@@ -198,9 +199,35 @@ def test_load_arguments_that_build_other_optimizers_are_refused(saved, given, na
     MOORL("MlpPolicy", "Pendulum-v1", **saved, **SMALL).save(tmp_path / "model")
     with pytest.raises(ValueError, match=rf"MOORL\.load\(\) was given {named}.*Load it without these arguments"):
         MOORL.load(tmp_path / "model", **given)
+    # ... also as custom_objects, which replace what the file holds as kwargs do
+    with pytest.raises(ValueError, match=rf"MOORL\.load\(\) was given {named}"):
+        MOORL.load(tmp_path / "model", custom_objects=given)
     # the same optimizers: loaded
     same = dict(ent_coef="auto_0.5") if "ent_coef" in given and not saved else {}
     MOORL.load(tmp_path / "model", meta_update_networks="actor_critic", meta_optimizer_class=th.optim.SGD, **same)
+
+
+def test_load_arguments_that_fit_the_saved_optimizers_are_taken(tmp_path):
+    """A script's optimizer class is rebuilt as another object (compared by name), a fixed temperature is set (SB3
+    restored the saved one over it), and a model saved before ``meta_update_networks`` existed has the default."""
+
+    class ScriptSGD(th.optim.SGD):
+        pass
+
+    MOORL("MlpPolicy", "Pendulum-v1", ent_coef=0.1, meta_optimizer_class=ScriptSGD, **SMALL).save(tmp_path / "model.zip")
+    loaded = MOORL.load(tmp_path / "model", meta_optimizer_class=ScriptSGD, ent_coef=0.2)
+    assert loaded.ent_coef_tensor.item() == pytest.approx(0.2)
+    with pytest.raises(TypeError, match=r"meta_optimizer_class must be a torch optimizer class.*for RL Zoo's YAML"):
+        MOORL.load(tmp_path / "model", meta_optimizer_class="torch.optim.SGD")
+    with zipfile.ZipFile(tmp_path / "model.zip") as archive, zipfile.ZipFile(tmp_path / "old.zip", "w") as written:
+        for part in archive.namelist():
+            content = archive.read(part)
+            if part == "data":
+                settings = json.loads(content)
+                del settings["meta_update_networks"]
+                content = json.dumps(settings).encode()
+            written.writestr(part, content)
+    assert MOORL.load(tmp_path / "old", meta_update_networks="actor_critic").meta_update_networks == "actor_critic"
 
 
 def test_a_subclass_that_saves_other_parts_loads_them(tmp_path):
@@ -262,12 +289,21 @@ def test_load_model_saved_before_the_counters_changed(tmp_path):
     assert not hasattr(loaded, "_n_meta_updates")
 
 
-def test_train_after_load_without_its_replay_buffer_says_to_load_it(tmp_path):
-    """Not numpy's "high <= 0" from an empty buffer, and not only on the draws that pick the online buffer."""
-    MOORL("MlpPolicy", "Pendulum-v1", **SMALL).learn(30).save(tmp_path / "model")
+@pytest.mark.parametrize("with_dataset", [False, True])
+def test_train_after_load_without_its_replay_buffer_says_to_load_it(pendulum_dataset, with_dataset, tmp_path):
+    """Not numpy's "high <= 0", on the draws that picked the online buffer after others had moved the weights."""
+    dataset = dict(offline_dataset="test/pendulum/random-v0", offline_ratio=0.5) if with_dataset else {}
+    MOORL("MlpPolicy", "Pendulum-v1", meta_horizon=1000, **dataset, **SMALL).learn(30).save(tmp_path / "model")
     loaded = MOORL.load(tmp_path / "model")
+    before = [parameter.clone() for parameter in loaded.policy.parameters()]
     with pytest.raises(ValueError, match=r"online replay buffer is empty.*model\.load_replay_buffer\(path\)"):
+        loaded.train(gradient_steps=20, batch_size=16)
+    assert all(th.equal(a, b) for a, b in zip(before, loaded.policy.parameters(), strict=True))  # before any step
+    # all offline: nothing is drawn from the online buffer, so nothing to refuse
+    if with_dataset:
+        loaded.offline_ratio = 1.0
         loaded.train(gradient_steps=2, batch_size=16)
+        assert not all(th.equal(a, b) for a, b in zip(before, loaded.policy.parameters(), strict=True))
 
 
 def test_train_after_load_uses_the_offline_data(pendulum_dataset, tmp_path):

@@ -219,7 +219,10 @@ def test_continue_with_trained_agent_follows_one_schedule(pendulum_dataset, tmp_
     saved = os.path.join(first.save_path, f"{first.env_name}.zip")
     # saves during learn() (the best model, a checkpoint) must not store the continuation's partial (issue #18 review)
     mid_run_saves = ["--eval-freq", "50", "--eval-episodes", "1", "--save-freq", "50"]
-    second = run_train([*common, "-n", "100", *params, "-i", saved, "--save-replay-buffer", *mid_run_saves])
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        second = run_train([*common, "-n", "100", *params, "-i", saved, "--save-replay-buffer", *mid_run_saves])
+    assert not [warning for warning in said if "differ from the model's" in str(warning.message)]  # the same entry
     assert second is not None and second.save_path != first.save_path
     # RL Zoo read the first run's buffer (saved compact, its filled rows only) and went on filling it
     first_buffer = load_from_pkl(os.path.join(first.save_path, "replay_buffer.pkl"))
@@ -262,6 +265,16 @@ def test_continuing_keeps_the_subset_and_names_what_the_entry_changes(pendulum_d
     continued = MOORL.load(os.path.join(manager.save_path, f"{manager.env_name}.zip"))
     assert continued.inner_steps == 4 and continued.offline_dataset_id == "test/pendulum/random-v0"
     assert continued.offline_dataset_episodes == first.offline_dataset_episodes and part.total_episodes == 1
+
+
+def test_continuing_an_online_only_run(tmp_path):
+    """A model without a dataset (an environment's entry that names none) goes on without one."""
+    common = ["--env", "Pendulum-v1", "-n", "20", "--eval-freq", "-1", "-f", str(tmp_path), *QUICK]
+    params = ["-params", "learning_starts:10", "batch_size:16"]
+    first = run_train([*common, *params])
+    assert first is not None and first.dataset_id is None
+    second = run_train([*common, "-i", os.path.join(first.save_path, f"{first.env_name}.zip"), *params])
+    assert second is not None and MOORL.load(os.path.join(second.save_path, f"{second.env_name}.zip")).num_timesteps == 40
 
 
 def test_eval_env_kwargs_go_on_top_of_the_training_ones(pendulum_dataset, tmp_path):
@@ -360,8 +373,9 @@ def test_a_continued_model_that_downloads_its_dataset(tmp_path):
 
 def test_a_model_path_of_i_that_is_no_model_is_named(tmp_path):
     """Not "give the experiment's --dataset" (the path was dropped), nor zipfile's traceback."""
-    for path, said in ((tmp_path / "missing.zip", "does not exist"), (tmp_path, "is not a .zip file")):
-        with pytest.raises(FileNotFoundError, match=rf"-i {re.escape(str(path))}: {said}\. RL Zoo continues a run"):
+    cases = ((tmp_path / "missing.zip", FileNotFoundError, "does not exist"), (tmp_path, ValueError, "is not a .zip"))
+    for path, error, said in cases:
+        with pytest.raises(error, match=rf"-i {re.escape(str(path))}: {said}.* RL Zoo continues a run from its model, e\.g\."):
             prepare_experiment(["-i", str(path)])
     (tmp_path / "garbage.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match=r"garbage\.zip is not a model saved by SB3: it is not a zip file"):

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import gymnasium as gym
-from gymnasium.envs.registration import EnvSpec
+import numpy as np
+from gymnasium.envs.registration import EnvSpec, load_env_creator
 
 
 def ensure_env_registered(env_id: str) -> None:
@@ -24,23 +26,55 @@ def ensure_env_registered(env_id: str) -> None:
         pass
 
 
+def same_value(a: Any, b: Any) -> bool:
+    """Equality of argument values as a spec stores them: a tuple equals the list JSON makes of it, arrays compare."""
+    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
+        return len(a) == len(b) and all(same_value(x, y) for x, y in zip(a, b, strict=True))
+    try:
+        return bool(np.all(np.asarray(a == b)))
+    except (ValueError, TypeError):  # arrays of other shapes
+        return False
+
+
+def _default_arguments(env_id: str) -> dict[str, Any]:
+    """The values an environment takes for arguments not given: its registration's, else its constructor's defaults."""
+    registered = gym.registry.get(env_id)
+    if registered is None:
+        return {}
+    defaults: dict[str, Any] = {}
+    try:
+        entry_point = registered.entry_point
+        constructor = load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
+        for name, parameter in inspect.signature(constructor).parameters.items():  # type: ignore[arg-type]
+            if parameter.default is not inspect.Parameter.empty:
+                defaults[name] = parameter.default
+    except Exception:  # an entry point that cannot be read: the registration's arguments alone
+        defaults = {}
+    return {**defaults, **registered.kwargs, "max_episode_steps": registered.max_episode_steps}
+
+
 def spec_differences(first: EnvSpec, other: EnvSpec) -> list[str]:
     """
     How two environment specs of one id differ in the arguments that shape the task (dynamics, rewards, maze, time
-    limit; not ``render_mode``).
+    limit; not ``render_mode``). An argument one of them leaves out takes the environment's default.
 
-    :return: One ``"<argument>: <first's> against <other's>"`` per argument that differs (``<default>``: not given,
-        the registration's value)
+    :return: One ``"<argument>: <first's> against <other's>"`` per argument that differs (``(default)``: not given,
+        ``<default>``: not given and no default known)
     """
-    settings = [
-        {"max_episode_steps": spec.max_episode_steps, **{k: v for k, v in spec.kwargs.items() if k != "render_mode"}}
-        for spec in (first, other)
-    ]
+    defaults = _default_arguments(first.id)
+    settings = [{**spec.kwargs, "max_episode_steps": spec.max_episode_steps} for spec in (first, other)]
+    keys = sorted((settings[0].keys() | settings[1].keys()) - {"render_mode"})
+
+    def value(values: dict[str, Any], key: str) -> Any:
+        given = values.get(key)
+        return defaults.get(key) if given is None else given
 
     def shown(values: dict[str, Any], key: str) -> str:
-        return repr(values[key]) if key in values else "<default>"
+        if values.get(key) is not None:
+            return repr(values[key])
+        return f"{defaults[key]!r} (default)" if key in defaults else "<default>"
 
-    differ = sorted(key for key in settings[0].keys() | settings[1].keys() if settings[0].get(key) != settings[1].get(key))
+    differ = [key for key in keys if not same_value(value(settings[0], key), value(settings[1], key))]
     return [f"{key}: {shown(settings[0], key)} against {shown(settings[1], key)}" for key in differ]
 
 

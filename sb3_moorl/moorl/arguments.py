@@ -75,7 +75,8 @@ def check_arguments(
     if meta_update_networks not in ("actor_critic", "critic", "actor"):
         raise ValueError(f"meta_update_networks must be 'actor_critic', 'critic' or 'actor', got {meta_update_networks!r}.")
     if meta_horizon is not None and not (_is_number(meta_horizon) and meta_horizon >= 1):  # NaN included
-        raise ValueError(f"meta_horizon must be a positive number of environment steps or None, got {meta_horizon!r}.")
+        yaml = " (YAML reads 3e5 as a string: write 300000 or !!float 3e5)" if isinstance(meta_horizon, str) else ""
+        raise ValueError(f"meta_horizon must be a positive number of environment steps or None, got {meta_horizon!r}{yaml}.")
     if target_update_source not in ("inner", "meta"):
         raise ValueError(f"target_update_source must be 'inner' or 'meta', got {target_update_source!r}.")
     if not 0.0 <= offline_ratio <= 1.0:

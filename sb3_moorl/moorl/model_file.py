@@ -45,17 +45,23 @@ def _overrides_that_do_not_fit(data: Mapping[str, Any], overrides: Mapping[str, 
     if "ent_coef" in overrides and learns_temperature(overrides["ent_coef"]) != learns_temperature(saved_ent_coef):
         learned = "only a learned one has an optimizer"
         misfits.append(f"ent_coef={overrides['ent_coef']!r} (saved with {saved_ent_coef!r}: {learned})")
-    if "meta_update_networks" in overrides and overrides["meta_update_networks"] != data.get("meta_update_networks"):
+    saved_networks = data.get("meta_update_networks", "actor_critic")  # saved before the option (fe77898): the default
+    if "meta_update_networks" in overrides and overrides["meta_update_networks"] != saved_networks:
         misfits.append(
-            f"meta_update_networks={overrides['meta_update_networks']!r} (saved with {data.get('meta_update_networks')!r}: "
-            "the meta optimizer's parameters)"
+            f"meta_update_networks={overrides['meta_update_networks']!r} (saved with {saved_networks!r}: the meta "
+            "optimizer's parameters)"
         )
-    if "meta_optimizer_class" in overrides and "meta_optimizer_class" in data:
-        saved_class = json_to_data(json.dumps({"saved": data["meta_optimizer_class"]}))["saved"]
-        if overrides["meta_optimizer_class"] is not saved_class:
-            name = getattr(saved_class, "__name__", saved_class)
-            misfits.append(f"meta_optimizer_class={overrides['meta_optimizer_class'].__name__} (saved with {name})")
+    given_class = overrides.get("meta_optimizer_class")
+    if isinstance(given_class, type) and "meta_optimizer_class" in data:  # not a class: the constructor's checks name it
+        saved_class = _class_name(json_to_data(json.dumps({"saved": data["meta_optimizer_class"]})).get("saved"))
+        if saved_class is not None and saved_class != _class_name(given_class):  # by name: a script's class is rebuilt
+            misfits.append(f"meta_optimizer_class={given_class.__qualname__} (saved with {saved_class.split(':')[-1]})")
     return misfits
+
+
+def _class_name(value: Any) -> str | None:
+    """``module:qualname`` of a class, None for anything else (a saved class that could not be rebuilt)."""
+    return f"{value.__module__}:{value.__qualname__}" if isinstance(value, type) else None
 
 
 def check_model_file(path: str | pathlib.Path | io.BufferedIOBase, overrides: Mapping[str, Any] | None = None) -> None:

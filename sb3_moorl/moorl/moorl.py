@@ -394,6 +394,7 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
         assert self.meta_optimizer is not None
         # Outside learn() (a loaded model's train()), the dataset is read here: never a silent online-only step
         self._setup_offline_buffer()
+        self._check_online_buffer_filled(batch_size)
         if not hasattr(self, "_logger"):
             # SB3 makes its logger in learn(). Not through set_logger(): the next learn() still makes its own
             self._logger = Logger(folder=None, output_formats=[])
@@ -477,8 +478,10 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
         :param offline_dataset: attach this dataset instead of the one the model was trained with
         """
         if cls._get_torch_save_params is MOORL._get_torch_save_params:  # a subclass may save other parts
-            check_model_file(path, kwargs)  # before SB3, which restores whichever parts the file holds
+            check_model_file(path, {**(custom_objects or {}), **kwargs})  # before SB3, which restores whichever parts it holds
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if "ent_coef" in kwargs and not learns_temperature(kwargs["ent_coef"]):  # SB3 restores the saved tensor over it
+            model.ent_coef_tensor = th.tensor(float(kwargs["ent_coef"]), device=model.device)
         if "_first_learn_total" in model.__dict__:
             # Saved before issue #36, under the name of what the default horizon was then
             model._run_horizon = model.__dict__.pop("_first_learn_total")

@@ -127,8 +127,9 @@ class OfflineDatasetMixin(_Algorithm):
         """
         Attach (or replace, or with None remove) the offline dataset. It is read at the next ``learn()``.
 
-        :param offline_dataset: a Minari dataset id, a ``MinariDataset``, or None. One that is refused (other spaces,
-            ...) leaves the model with the dataset it had.
+        :param offline_dataset: a Minari dataset id, a ``MinariDataset``, or None. One refused here (a malformed id,
+            a dataset of other spaces) leaves the model with the dataset it had; an id's spaces are checked when it is
+            read, at ``learn()``.
         """
         attached = (self._offline_dataset, self.offline_buffer, self.offline_dataset_episodes, self.offline_dataset_id)
         self._offline_dataset = None
@@ -188,16 +189,29 @@ class OfflineDatasetMixin(_Algorithm):
 
     # ----------------------------------------------------------------- batches
 
+    def _check_online_buffer_filled(self, batch_size: int) -> None:
+        """
+        Before a ``train()`` takes any step: refuse one that would draw from an empty online buffer (a loaded model
+        without its replay buffer), where numpy's "high <= 0" came, on the draws that picked it.
+        """
+        assert self.replay_buffer is not None
+        if self.offline_buffer is None:
+            draws_online = True
+        elif self.sampling_mode == "pick_buffer":
+            draws_online = self.offline_ratio < 1
+        else:
+            draws_online = self._offline_share(batch_size) < 1
+        if draws_online and self.replay_buffer.size() == 0:
+            raise ValueError(
+                "The online replay buffer is empty, and train() draws from it: on a loaded model, load its replay "
+                "buffer first (model.load_replay_buffer(path)), or train with learn()."
+            )
+
     def _sample(self, n_samples: int, offline: bool) -> Samples:
         """``n_samples`` transitions from one buffer (``offline``: the offline one)."""
         assert self.replay_buffer is not None
         if offline and self.offline_buffer is not None:
             return self.offline_buffer.sample(n_samples, env=self._vec_normalize_env)
-        if self.replay_buffer.size() == 0:  # numpy's "high <= 0" otherwise, and only when the online buffer is picked
-            raise ValueError(
-                "The online replay buffer is empty, and train() draws from it: on a loaded model, load its replay "
-                "buffer first (model.load_replay_buffer(path)), or train with learn()."
-            )
         return self.replay_buffer.sample(n_samples, env=self._vec_normalize_env)
 
     def _sample_mixed(self, n_batches: int, n_offline: int, n_online: int) -> Samples:

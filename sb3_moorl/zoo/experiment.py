@@ -161,7 +161,7 @@ class MOORLExperimentManager(ExperimentManager):
 
     def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
         saved = read_model_data(self.trained_agent)
-        if hyperparams.get("offline_dataset") == saved.get("offline_dataset_id"):
+        if "offline_dataset" in hyperparams and hyperparams["offline_dataset"] == saved.get("offline_dataset_id"):
             # The model's own dataset: load() keeps the subset of its episodes it trained on, where
             # load(offline_dataset=...) would attach the whole dataset
             del hyperparams["offline_dataset"]
@@ -170,13 +170,14 @@ class MOORLExperimentManager(ExperimentManager):
         as_saved = dict(hyperparams)
         if "target_entropy" in as_saved:  # saved as the number 'auto' stands for
             as_saved["target_entropy"] = target_entropy_of(as_saved["target_entropy"], env.action_space)
+        # Not compared: the policy (RL Zoo keeps the model's), and the buffer's size where its file is loaded (its own)
+        kept = {"policy", "policy_kwargs"}
+        if os.path.exists(os.path.join(os.path.dirname(self.trained_agent), "replay_buffer.pkl")):
+            kept.add("buffer_size")
         changed = [
             f"{name}={hyperparams[name]!r} (the model's: {saved[name]!r})"
             for name, value in as_saved.items()
-            if name not in ("policy", "policy_kwargs")
-            and isinstance(value, plain)
-            and isinstance(saved.get(name), plain)
-            and value != saved[name]
+            if name not in kept and isinstance(value, plain) and isinstance(saved.get(name), plain) and value != saved[name]
         ]
         if changed:
             warnings.warn(

@@ -19,6 +19,7 @@ from gymnasium.envs.registration import EnvSpec
 from rl_zoo3.utils import get_class_by_name
 from stable_baselines3.common.utils import LinearSchedule
 
+from sb3_moorl.datasets.envs import same_value
 from sb3_moorl.datasets.sb3_models import read_model_data
 from sb3_moorl.datasets.scoring import read_reference_scores
 from sb3_moorl.datasets.store import how_to_get, minari_store
@@ -149,13 +150,6 @@ class DatasetInfo:
         return self.ref_min_score is not None and self.ref_max_score is not None and self.ref_min_score != self.ref_max_score
 
 
-def _same(a: Any, b: Any) -> bool:
-    try:
-        return bool(a == b)
-    except ValueError:  # arrays
-        return False
-
-
 def spec_env_kwargs(spec: EnvSpec) -> dict[str, Any]:
     """
     :param spec: An environment spec, as stored in a dataset
@@ -166,7 +160,7 @@ def spec_env_kwargs(spec: EnvSpec) -> dict[str, Any]:
     kwargs = {
         key: value
         for key, value in spec.kwargs.items()
-        if key != "render_mode" and (key not in base_kwargs or not _same(base_kwargs[key], value))
+        if key != "render_mode" and (key not in base_kwargs or not same_value(base_kwargs[key], value))
     }
     if spec.max_episode_steps is not None and (registered is None or registered.max_episode_steps != spec.max_episode_steps):
         kwargs["max_episode_steps"] = spec.max_episode_steps

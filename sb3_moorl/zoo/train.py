@@ -111,9 +111,12 @@ def _trained_agent(zoo_argv: Sequence[str]) -> str | None:
     path = parser.parse_known_args(zoo_argv)[0].trained_agent
     if not path:
         return None
-    if not (path.endswith(".zip") and os.path.isfile(path)):  # RL Zoo's rule, said before its dataset is looked for
-        where = "is not a .zip file" if os.path.exists(path) else "does not exist"
-        raise FileNotFoundError(f"-i {path}: {where}. RL Zoo continues a run from its model, e.g. logs/moorl/<run>/<env>.zip")
+    # RL Zoo's rule, said before the dataset is looked for
+    example = "e.g. logs/moorl/<env>__<dataset>_1/<env>__<dataset>.zip"
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"-i {path}: does not exist. RL Zoo continues a run from its model, {example}")
+    if not (path.endswith(".zip") and os.path.isfile(path)):
+        raise ValueError(f"-i {path}: is not a .zip file. RL Zoo continues a run from its model, {example}")
     return path
 
 
