@@ -170,6 +170,7 @@ def test_without_meta_update_the_inner_steps_are_sb3_sac_steps(antmaze_options, 
             param.add_(0.1 * th.randn_like(param))
     model.policy.critic_target.load_state_dict(sac.policy.critic_target.state_dict())
     model.set_logger(configure(None, []))
+    model.replay_buffer = sac.replay_buffer  # the online data it trains on (train() refuses an empty buffer)
     batches = [sac.replay_buffer.sample(16) for _ in range(4)]
     # n-step batches: discounts gamma^m; here some m < 3 (returns cut at the buffer's last written step), so the
     # discounts are not one constant that a step could take from gamma
