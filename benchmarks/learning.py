@@ -298,6 +298,7 @@ def command_report(args: argparse.Namespace) -> None:
     budget_cells = [cell for cell in cells if cell["task"] in PAPER_BUDGET_TASKS] + running
     title = "The paper's budget, 300K steps (issue #35)"
     budget_lines = paper_budget.section_lines(title, budget_tasks, LONG_METHODS, SEEDS, budget_cells, budget)
+    budget_lines += paper_budget.anneal_end_lines(budget_tasks, LONG_METHODS, SEEDS, budget_cells, budget)
     comparison = [(LONG_METHODS[0], LONG_METHODS[1])]  # finished cells only: the aggregate of complete runs
     aggregates = default_aggregates(main_tasks, MAIN_METHODS, SEEDS, studies)
     aggregates.append(Aggregate(title, budget_tasks, LONG_METHODS, SEEDS, comparison, "paper_budget"))

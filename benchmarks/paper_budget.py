@@ -16,6 +16,8 @@ from learning_stats import average, final, first, format_runs, paired_difference
 
 # Where the issue compares the two methods inside the same runs, paired by seed
 COMPARISON_STEPS = (30_000, 100_000, 200_000, 300_000)
+# The anneal's end: the evaluations where MOORL's default meta step, 1 - t / budget, is at most this
+ANNEAL_END_STEP = 0.1
 FIGURE = "paper_budget.png"
 
 Cell = dict[str, Any]
@@ -78,10 +80,7 @@ def section_lines(
     :param budget: the cells' number of steps
     """
     method, reference = methods
-    by_key: dict[tuple[str, str], list[Cell]] = {}
-    for cell in cells:
-        if cell["task"] in tasks and cell["method"] in methods and cell["seed"] in seeds:
-            by_key.setdefault((cell["task"], cell["method"]), []).append(cell)
+    by_key = _by_task_and_method(tasks, methods, seeds, cells)
     n_seeds = len(seeds)
     n_finished = sum(not cell.get("running") for group in by_key.values() for cell in group)
     n_cells = len(tasks) * len(methods) * n_seeds
@@ -154,6 +153,68 @@ def section_lines(
     return lines
 
 
+def anneal_end_lines(
+    tasks: Sequence[str], methods: tuple[str, str], seeds: Sequence[int], cells: Sequence[Cell], budget: int
+) -> list[str]:
+    """
+    Where the issue asks whether the result turns on the anneal's end: ``methods[0] - methods[1]`` over the
+    evaluations where the meta step is at most ``ANNEAL_END_STEP``, paired by seed, and per seed at how many
+    evaluations ``methods[0]`` is ahead.
+
+    :param tasks: the tasks
+    :param methods: (method, reference)
+    :param seeds: the seeds
+    :param cells: finished and running cells (running ones count in the evaluations ahead, not in the anneal's end)
+    :param budget: the cells' number of steps (the anneal's end)
+    """
+    method, reference = methods
+    by_key = _by_task_and_method(tasks, methods, seeds, cells)
+    start = round((1 - ANNEAL_END_STEP) * budget)
+    lines = [
+        "",
+        f"Over the anneal's end (the evaluations from {start // 1000}K, where MOORL's meta step 1 - t / {budget // 1000}K "
+        f"is at most {ANNEAL_END_STEP:g}; seeds where both runs finished): the mean score there, paired by seed. And per "
+        f"seed, at how many of the evaluations both runs reached {LABELS[method]} is ahead. With n = 3 or fewer, "
+        "a difference within two standard errors is no order.",
+        "",
+        f"| task | {LABELS[method]} - {LABELS[reference]} from {start // 1000}K | evaluations ahead (seed: ahead of both "
+        "reached) |",
+        "| --- | --- | --- |",
+    ]
+    for task in tasks:
+        ours = {cell["seed"]: cell for cell in by_key.get((task, method), [])}
+        theirs = {cell["seed"]: cell for cell in by_key.get((task, reference), [])}
+        seeds_both = sorted(ours.keys() & theirs.keys())
+        window: list[tuple[float, float]] = []
+        for s in seeds_both:
+            our_mean, their_mean = _mean_from(ours[s], start), _mean_from(theirs[s], start)
+            if not ours[s].get("running") and not theirs[s].get("running") and our_mean is not None and their_mean is not None:
+                window.append((our_mean, their_mean))
+        ahead = []
+        for s in seeds_both:
+            our_scores, their_scores = series_at(ours[s]), series_at(theirs[s])
+            steps = our_scores.keys() & their_scores.keys()
+            ahead.append(f"{s}: {sum(our_scores[step] > their_scores[step] for step in steps)} of {len(steps)}")
+        lines.append(f"| {task} | {paired_difference(window)} | {'; '.join(ahead) or '—'} |")
+    return lines
+
+
+def _by_task_and_method(
+    tasks: Sequence[str], methods: tuple[str, str], seeds: Sequence[int], cells: Sequence[Cell]
+) -> dict[tuple[str, str], list[Cell]]:
+    by_key: dict[tuple[str, str], list[Cell]] = {}
+    for cell in cells:
+        if cell["task"] in tasks and cell["method"] in methods and cell["seed"] in seeds:
+            by_key.setdefault((cell["task"], cell["method"]), []).append(cell)
+    return by_key
+
+
+def _mean_from(cell: Cell, start: int) -> float | None:
+    """The mean score of a run over its evaluations from ``start`` on (None where it has none)."""
+    scores = [score for step, score in series_at(cell).items() if step >= start]
+    return float(np.mean(scores)) if scores else None
+
+
 def _mean_by_step(cells: Sequence[Cell], key: str) -> tuple[list[int], list[float]]:
     """The steps any of the runs reached, and at each the mean of ``key`` over the runs that reached it."""
     steps = sorted({step for cell in cells for step in series_at(cell, key)})
@@ -206,14 +267,18 @@ def plot(
                     short_name, short_cells = shorter[task]
                     short = [c for c in short_cells if c["method"] == name and c[key]]
                     if short:
-                        ax.plot(
+                        ax.plot(  # above the longer runs' mean, which it may follow closely
                             *_mean_by_step(short, key),
-                            "--",
+                            "x--",
                             color=COLORS[name],
                             linewidth=1.2,
+                            markersize=4,
+                            zorder=3,
                             label=f"{LABELS[name]}, {short_name} ({len(short)} runs)",
                         )
             ax.set_title(f"{task}: {ylabel}")
+            if not ax.get_legend_handles_labels()[0]:
+                ax.text(0.5, 0.5, "no cells yet", ha="center", va="center", transform=ax.transAxes, color="gray")
             ax.set_xlim(0, budget)
             ax.set_xlabel("environment steps")
             ax.set_ylabel(ylabel)
@@ -222,10 +287,11 @@ def plot(
         step_ax.plot([0, budget], [1.0, 0.0], ":", color="gray")
         step_ax.set_ylim(0, 1.05)
         step_ax.set_ylabel("MOORL's meta step size (dotted)", color="gray")
-        if score_ax.get_legend_handles_labels()[0]:
+        # The anneal's end: the stretch the section's "from 270K" column averages
+        anneal_end = f"meta step <= {ANNEAL_END_STEP:g}"
+        score_ax.axvspan((1 - ANNEAL_END_STEP) * budget, budget, color="gray", alpha=0.12, label=anneal_end)
+        if len(score_ax.get_legend_handles_labels()[0]) > 1:
             score_ax.legend(fontsize=7, loc="lower right")  # the curves rise from the lower left
-        else:
-            score_ax.text(0.5, 0.5, "no cells yet", ha="center", va="center", transform=score_ax.transAxes, color="gray")
     fig.suptitle(f"The paper's budget: {LABELS[methods[0]]} and {LABELS[methods[1]]}, seeds {list(seeds)}")
     fig.tight_layout()
     fig.savefig(os.path.join(output, FIGURE), dpi=110)

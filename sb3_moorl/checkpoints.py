@@ -62,6 +62,11 @@ def read_checkpoint(folder: str) -> dict[str, Any] | None:
         return None
     path = os.path.join(folder, name)
     if not os.path.isfile(os.path.join(path, STATE)):
+        # A run writing beside the reader (a report of running cells) may have replaced `latest` and removed this one
+        newer = _latest_name(folder)
+        if newer is not None and newer != name:
+            name, path = newer, os.path.join(folder, newer)
+    if not os.path.isfile(os.path.join(path, STATE)):
         raise FileNotFoundError(
             f"Checkpoint folder {folder}: {LATEST!r} names {name}, which has no {STATE} (removed or moved by hand?). "
             f"Put {name} back, or remove the folder to start the run again."

@@ -6,6 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
+from sb3_moorl import checkpoints
 from sb3_moorl.checkpoints import read_checkpoint, remove_checkpoints, write_checkpoint
 
 
@@ -95,3 +96,15 @@ def test_a_latest_that_names_a_removed_checkpoint_says_so(tmp_path):
     shutil.rmtree(os.path.join(folder, "step_100"))
     with pytest.raises(FileNotFoundError, match=r"'latest' names step_100, which has no state\.json .*Put step_100 back"):
         read_checkpoint(folder)
+
+
+def test_a_checkpoint_replaced_while_it_is_read_gives_the_new_one(tmp_path, monkeypatch):
+    """A report reading a running cell: `latest` named step_100, and the run replaced it by step_200 since."""
+    folder = str(tmp_path)
+    write_checkpoint(folder, 100, _save("at 100"), {"seed": 0})
+    write_checkpoint(folder, 200, _save("at 200"), {"seed": 0})  # removes step_100
+    stale = iter(["step_100"])  # the reader's first look at `latest`, before the write
+    original = checkpoints._latest_name
+    monkeypatch.setattr(checkpoints, "_latest_name", lambda folder: next(stale, None) or original(folder))
+    checkpoint = read_checkpoint(folder)
+    assert checkpoint is not None and checkpoint["num_timesteps"] == 200

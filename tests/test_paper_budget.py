@@ -89,3 +89,24 @@ def test_figure_with_running_and_shorter_runs(tmp_path: Any) -> None:
     shorter = {"cheetah": ("cheetah-100k", [_cell("moorl", 0, [5.0] * 10, task="cheetah-100k")])}
     name = paper_budget.plot(["cheetah", "random"], ("moorl", "symmetric"), [0], cells, 300_000, str(tmp_path), shorter)
     assert (tmp_path / name).stat().st_size > 0
+
+
+def test_the_anneal_s_end_is_paired_on_finished_runs_and_the_evaluations_ahead_counted() -> None:
+    cells = [
+        # seed 0: MOORL 2 behind over the last 4 evaluations (270K to 300K), ahead at the 26 before
+        _cell("moorl", 0, [11.0] * 26 + [10.0] * 4),
+        _cell("symmetric", 0, [10.0] * 26 + [12.0] * 4),
+        # seed 1: MOORL 4 ahead at the end, behind before
+        _cell("moorl", 1, [9.0] * 26 + [14.0] * 4),
+        _cell("symmetric", 1, [10.0] * 30),
+        # seed 2 running: it counts in the evaluations ahead, not in the anneal's end
+        {**_cell("moorl", 2, [20.0] * 12), "running": True, "num_timesteps": 120_000},
+        {**_cell("symmetric", 2, [0.0] * 25), "running": True, "num_timesteps": 250_000},
+    ]
+    lines = paper_budget.anneal_end_lines(["cheetah"], ("moorl", "symmetric"), [0, 1, 2], cells, 300_000)
+    assert "the evaluations from 270K, where MOORL's meta step 1 - t / 300K is at most 0.1" in "\n".join(lines)
+    (row,) = [line for line in lines if line.startswith("| cheetah | ")]
+    # -2 and +4: 1 ± 3 over two pairs; seed 0 ahead at 26 of 30, seed 1 at 4 of 30, seed 2 at the 12 both reached
+    assert row == "| cheetah | +1.0 ± 3.0 (n = 2) | 0: 26 of 30; 1: 4 of 30; 2: 12 of 12 |"
+    empty = paper_budget.anneal_end_lines(["cheetah"], ("moorl", "symmetric"), [0], [], 300_000)
+    assert empty[-1] == "| cheetah | — | — |"
