@@ -369,7 +369,11 @@ def collection_reference_scores(
 ) -> tuple[float | None, float | None, int | None]:
     """Reference scores: the given ones, or measured (random policy and expert, fixed seed)."""
     num_ref_episodes = None
-    given = {"ref_min_score": ref_min_score is not None, "ref_max_score": ref_max_score is not None}
+    # For the warning below: which scores were given, and which are measured here
+    said = {
+        name: "measured" if score is None else "given"
+        for name, score in (("ref_min_score", ref_min_score), ("ref_max_score", ref_max_score))
+    }
     if ref_min_score is None or ref_max_score is None:
         measure_expert = expert is not None and ref_max_score is None
         log(
@@ -388,7 +392,6 @@ def collection_reference_scores(
     log(f"Reference scores: ref_min_score {ref_min_score:.2f}, ref_max_score {ref_max_score:.2f}")
     check_reference_scores(ref_min_score, ref_max_score, require_order=False)  # equal measured ones: no score
     if ref_max_score < ref_min_score:  # one of them measured (both given and swapped: refused before)
-        said = {name: "given" if given[name] else "measured" for name in given}
         warnings.warn(
             f"ref_max_score {ref_max_score:.2f} ({said['ref_max_score']}, the expert's return) is below ref_min_score "
             f"{ref_min_score:.2f} ({said['ref_min_score']}, the random policy's): check the teacher policy and the score "
