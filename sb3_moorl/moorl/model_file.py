@@ -1,5 +1,5 @@
 """
-The parts of a saved MOORL model, and a check of a model file before SB3 reads it.
+The parts of a saved MOORL model, a check of a model file before SB3 reads it and of the model it gave.
 
 SB3's ``BaseAlgorithm.load`` restores whichever parts a zip holds. Without one of MOORL's optimizers it fails inside
 its patch for old DQN models (``KeyError: 'policy.optimizer'``), and without ``pytorch_variables.pth`` a learned
@@ -15,6 +15,8 @@ import zipfile
 from collections.abc import Mapping
 from typing import Any
 
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import json_to_data, open_path
 
 from sb3_moorl.moorl.arguments import learns_temperature
@@ -114,3 +116,38 @@ def check_model_file(path: str | pathlib.Path | io.BufferedIOBase, overrides: Ma
             f"MOORL.load() was given {'; '.join(misfits)}: the optimizer states saved in {name or 'the model file'} "
             "are for the model as it was saved. Load it without these arguments; to change them, train a new model."
         )
+
+
+def check_weights_are_finite(model: BaseAlgorithm, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+    """
+    Refuse a loaded model whose networks or entropy temperature hold NaN or infinite values (a run that diverged
+    before it was saved): every action it predicts and every update it makes would be NaN.
+
+    :param model: The model ``load()`` gave
+    :param path: What ``load()`` was given, to name in the error
+    """
+    tensors = {f"policy.{name}": value for name, value in model.policy.state_dict().items()}
+    tensors.update({name: getattr(model, name) for name in ("log_ent_coef", "ent_coef_tensor") if hasattr(model, name)})
+    not_finite = [name for name, value in tensors.items() if isinstance(value, th.Tensor) and not th.isfinite(value).all()]
+    if not_finite:
+        name = path if isinstance(path, (str, pathlib.Path)) else getattr(path, "name", "the model file")
+        shown = ", ".join(not_finite[:3]) + (f" and {len(not_finite) - 3} more" if len(not_finite) > 3 else "")
+        raise ValueError(
+            f"The model in {name} holds NaN or infinite values ({shown}): the run that saved it diverged. Load a "
+            "checkpoint saved before it diverged, or train again (a lower learning rate, or a smaller meta_learning_rate)."
+        )
+
+
+def upgrade_saved_attributes(attributes: dict[str, Any]) -> None:
+    """
+    Rename, in place, the attributes of a model saved under older names, so that it trains on.
+
+    :param attributes: The loaded model's ``__dict__``
+    """
+    if "_first_learn_total" in attributes:
+        # Saved before issue #36, under the name of what the default horizon was then
+        attributes["_run_horizon"] = attributes.pop("_first_learn_total")
+    if "_n_meta_updates" in attributes:
+        # Saved before issue #15: `_n_updates` counted inner steps, `_n_meta_updates` meta-iterations
+        attributes["_n_inner_updates"] = attributes["_n_updates"]
+        attributes["_n_updates"] = attributes.pop("_n_meta_updates")

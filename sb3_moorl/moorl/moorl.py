@@ -21,7 +21,8 @@ from sb3_moorl.checkpoints import CompactReplayBufferMixin
 from sb3_moorl.moorl.arguments import MetaUpdateNetworks, NStepDictObservationError, SamplingMode, TargetUpdateSource
 from sb3_moorl.moorl.arguments import CHECKED_ARGUMENTS, check_arguments, check_n_step_observations, initial_temperature
 from sb3_moorl.moorl.arguments import is_configured_n_step_buffer, learns_temperature, target_entropy_of
-from sb3_moorl.moorl.model_file import check_model_file, torch_save_params
+from sb3_moorl.moorl.model_file import check_model_file, check_weights_are_finite, torch_save_params
+from sb3_moorl.moorl.model_file import upgrade_saved_attributes
 from sb3_moorl.moorl.policies import CnnPolicy, MlpPolicy, MOORLPolicy, MultiInputPolicy, fast_optimizer_kwargs
 from sb3_moorl.moorl.schedule import MetaScheduleMixin
 from sb3_moorl.moorl.updates import copy_parameters, reptile_update, soft_bellman_target, soft_update, squashed_gaussian_sample
@@ -482,13 +483,8 @@ class MOORL(OfflineDatasetMixin, MetaScheduleMixin, CompactReplayBufferMixin, Of
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         if "ent_coef" in kwargs and not learns_temperature(kwargs["ent_coef"]):  # SB3 restores the saved tensor over it
             model.ent_coef_tensor = th.tensor(float(kwargs["ent_coef"]), device=model.device)
-        if "_first_learn_total" in model.__dict__:
-            # Saved before issue #36, under the name of what the default horizon was then
-            model._run_horizon = model.__dict__.pop("_first_learn_total")
-        if "_n_meta_updates" in model.__dict__:
-            # Saved before issue #15: `_n_updates` counted inner steps, `_n_meta_updates` meta-iterations
-            model._n_inner_updates = model._n_updates
-            model._n_updates = model.__dict__.pop("_n_meta_updates")
+        check_weights_are_finite(model, path)
+        upgrade_saved_attributes(model.__dict__)
         if offline_dataset is not None:
             model.set_offline_dataset(offline_dataset)
         return model
