@@ -6,6 +6,7 @@ import re
 import shutil
 import zipfile
 
+import gymnasium as gym
 import minari
 import numpy as np
 import pytest
@@ -345,3 +346,20 @@ def test_a_model_with_weights_that_are_not_finite_is_refused_by_name(where, tmp_
         MOORL.load(tmp_path / "diverged.zip")
     with open(tmp_path / "diverged.zip", "rb") as file, pytest.raises(ValueError, match=r"diverged\.zip holds NaN"):
         MOORL.load(file)
+
+
+@pytest.mark.parametrize("with_dataset", [False, True])
+def test_learn_after_load_without_an_environment_says_how_to_give_one(pendulum_dataset, with_dataset, tmp_path):
+    """SB3 asserted "You must set the environment before calling _setup_learn()", an internal name."""
+    dataset = dict(offline_dataset="test/pendulum/random-v0") if with_dataset else {}
+    MOORL("MlpPolicy", "Pendulum-v1", **dataset, **SMALL).save(tmp_path / "model.zip")
+    loaded = MOORL.load(tmp_path / "model.zip")
+    with pytest.raises(
+        ValueError, match=r"MOORL has no environment to learn in: it was loaded without one\. Pass env="
+    ) as error:
+        loaded.learn(30)
+    recover = r"minari\.load_dataset\('test/pendulum/random-v0'\)\.recover_environment\(eval_env=True\)"
+    assert bool(re.search(recover, str(error.value))) == with_dataset
+    assert loaded.offline_buffer is None  # refused before the dataset is read
+    loaded.set_env(gym.make("Pendulum-v1"))
+    assert loaded.learn(30).num_timesteps == 30

@@ -180,6 +180,16 @@ class OfflineDatasetMixin(_Algorithm):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
+        if self.env is None:  # SB3 asserts "You must set the environment before calling _setup_learn()"
+            recover = (
+                f" (the dataset's: minari.load_dataset({self.offline_dataset_id!r}).recover_environment(eval_env=True))"
+                if self.offline_dataset_id is not None
+                else ""
+            )
+            raise ValueError(
+                f"{type(self).__name__} has no environment to learn in: it was loaded without one. Pass env=... to "
+                f"load(), or call set_env(env) before learn(){recover}."
+            )
         self._setup_offline_buffer()
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
