@@ -299,6 +299,14 @@ def command_report(args: argparse.Namespace) -> None:
     title = "The paper's budget, 300K steps (issue #35)"
     budget_lines = paper_budget.section_lines(title, budget_tasks, LONG_METHODS, SEEDS, budget_cells, budget)
     budget_lines += paper_budget.anneal_end_lines(budget_tasks, LONG_METHODS, SEEDS, budget_cells, budget)
+    # the shorter runs on each 300K task's dataset: the 30K task it lengthens, then that task's 100K runs
+    shorter_tasks = {
+        task: [base, *(long_task for long_task, its_base in LONG_TASKS.items() if its_base == base)]
+        for task, base in PAPER_BUDGET_TASKS.items()
+        if base is not None
+    }
+    shorter_runs = {task: [(name, TASKS[name].timesteps) for name in names] for task, names in shorter_tasks.items()}
+    budget_lines += paper_budget.across_budgets_lines(budget_tasks, LONG_METHODS, SEEDS, cells, shorter_runs, budget)
     comparison = [(LONG_METHODS[0], LONG_METHODS[1])]  # finished cells only: the aggregate of complete runs
     aggregates = default_aggregates(main_tasks, MAIN_METHODS, SEEDS, studies)
     aggregates.append(Aggregate(title, budget_tasks, LONG_METHODS, SEEDS, comparison, "paper_budget"))
@@ -318,9 +326,8 @@ def command_report(args: argparse.Namespace) -> None:
     # beside each 300K task, the 100K runs of the same 30K task (their meta step annealed over 100K)
     shorter = {
         task: (hundred_k, [cell for cell in cells if cell["task"] == hundred_k])
-        for task, base in PAPER_BUDGET_TASKS.items()
-        for hundred_k, its_base in LONG_TASKS.items()
-        if base is not None and its_base == base
+        for task, names in shorter_tasks.items()
+        for hundred_k in names[1:]
     }
     paper_budget.plot(budget_tasks, LONG_METHODS, SEEDS, budget_cells, budget, results, shorter)
 

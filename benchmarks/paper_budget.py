@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 from learning_report import COLORS, LABELS, LAST_EVALUATIONS
-from learning_stats import average, final, first, format_runs, paired_difference, per_run, series_at, value_at, values_at
+from learning_stats import average, final, first, format_runs, mean_se, paired_difference, per_run, series_at, value_at
+from learning_stats import values_at
 
 # Where the issue compares the two methods inside the same runs, paired by seed
 COMPARISON_STEPS = (30_000, 100_000, 200_000, 300_000)
@@ -197,6 +198,64 @@ def anneal_end_lines(
             ahead.append(f"{s}: {sum(our_scores[step] > their_scores[step] for step in steps)} of {len(steps)}")
         lines.append(f"| {task} | {paired_difference(window)} | {'; '.join(ahead) or '—'} |")
     return lines
+
+
+def across_budgets_lines(
+    tasks: Sequence[str],
+    methods: tuple[str, str],
+    seeds: Sequence[int],
+    cells: Sequence[Cell],
+    shorter: Mapping[str, Sequence[tuple[str, int]]],
+    budget: int,
+) -> list[str]:
+    """
+    Where the issue asks whether the ordering changes between 30K, 100K and 300K: ``methods[0] - methods[1]`` on
+    the final score of separate runs at each budget (each with its meta step annealed over its own run), paired by
+    seed, and the order that the difference gives.
+
+    :param tasks: the 300K tasks
+    :param methods: (method, reference)
+    :param seeds: the seeds
+    :param cells: every finished cell (running ones are left out: their score is not final)
+    :param shorter: per task, the (task, budget) of its shorter runs on the same dataset, shortest first
+    :param budget: the 300K tasks' number of steps
+    """
+    method, reference = methods
+    lines = [
+        "",
+        f"Across budgets: the final score of separate runs of each budget (the meta step annealed over each run's own "
+        f"budget), finished runs only, and {LABELS[method]} - {LABELS[reference]} paired by seed. Order: a paired "
+        "difference beyond two standard errors, else within two (no order).",
+        "",
+        f"| task | runs | {LABELS[method]} | {LABELS[reference]} | difference, paired | order |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for task in tasks:
+        for run_task, run_budget in [*shorter.get(task, ()), (task, budget)]:
+            by_key = _by_task_and_method([run_task], methods, seeds, [c for c in cells if not c.get("running")])
+            ours = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, method), [])}
+            theirs = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, reference), [])}
+            pairs = [(ours[s], theirs[s]) for s in sorted(ours.keys() & theirs.keys())]
+            row = [
+                task,
+                f"{run_budget // 1000}K ({run_task})",
+                format_runs(list(ours.values()), len(seeds)),
+                format_runs(list(theirs.values()), len(seeds)),
+                paired_difference(pairs),
+                _paired_order(pairs, LABELS[method], LABELS[reference]),
+            ]
+            lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def _paired_order(pairs: Sequence[tuple[float, float]], ours: str, theirs: str) -> str:
+    """Which side a paired difference puts ahead, beyond two standard errors ("—" under two pairs)."""
+    if len(pairs) < 2:
+        return "—"
+    mean, se = mean_se([a - b for a, b in pairs])
+    if abs(mean) <= 2 * se:
+        return "within two SE"
+    return f"{ours if mean > 0 else theirs} ahead"
 
 
 def _by_task_and_method(

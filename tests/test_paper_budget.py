@@ -110,3 +110,37 @@ def test_the_anneal_s_end_is_paired_on_finished_runs_and_the_evaluations_ahead_c
     assert row == "| cheetah | +1.0 ± 3.0 (n = 2) | 0: 26 of 30; 1: 4 of 30; 2: 12 of 12 |"
     empty = paper_budget.anneal_end_lines(["cheetah"], ("moorl", "symmetric"), [0], [], 300_000)
     assert empty[-1] == "| cheetah | — | — |"
+
+
+def test_across_budgets_pairs_the_final_scores_of_each_budget_s_runs() -> None:
+    short = [10_000 * (i + 1) for i in range(3)]
+
+    def shorter_cell(method: str, seed: int, final_score: float, task: str) -> dict[str, Any]:
+        return {**_cell(method, seed, [0.0, 0.0, final_score], task), "timesteps": short}
+
+    cells = [
+        # the 30K runs: symmetric ahead on each seed, by 10 +- 0
+        *(shorter_cell("moorl", seed, 20.0 + seed, "cheetah-30k") for seed in range(3)),
+        *(shorter_cell("symmetric", seed, 30.0 + seed, "cheetah-30k") for seed in range(3)),
+        # the 100K runs: differences +1, -1, +3: within two standard errors
+        *(shorter_cell(m, seed, score, "cheetah-100k") for m, seed, score in [("moorl", 0, 51.0), ("symmetric", 0, 50.0)]),
+        *(shorter_cell(m, seed, score, "cheetah-100k") for m, seed, score in [("moorl", 1, 49.0), ("symmetric", 1, 50.0)]),
+        *(shorter_cell(m, seed, score, "cheetah-100k") for m, seed, score in [("moorl", 2, 53.0), ("symmetric", 2, 50.0)]),
+        # the 300K runs: MOORL ahead on seeds 0 and 1; seed 2's MOORL still running (left out, and its pair with it)
+        _cell("moorl", 0, [90.0] * 30),
+        _cell("symmetric", 0, [80.0] * 30),
+        _cell("moorl", 1, [91.0] * 30),
+        _cell("symmetric", 1, [80.0] * 30),
+        {**_cell("moorl", 2, [99.0] * 12), "running": True},
+        _cell("symmetric", 2, [70.0] * 30),
+        _cell("moorl", 0, [1.0] * 30, task="other"),  # another task, no shorter runs
+    ]
+    shorter = {"cheetah": [("cheetah-30k", 30_000), ("cheetah-100k", 100_000)]}
+    lines = paper_budget.across_budgets_lines(["cheetah", "other"], ("moorl", "symmetric"), [0, 1, 2], cells, shorter, 300_000)
+    rows = [line for line in lines if line.startswith("| cheetah") or line.startswith("| other")]
+    assert rows == [
+        "| cheetah | 30K (cheetah-30k) | 21.0 ± 0.6 | 31.0 ± 0.6 | -10.0 ± 0.0 (n = 3) | SAC + symmetric sampling ahead |",
+        "| cheetah | 100K (cheetah-100k) | 51.0 ± 1.2 | 50.0 ± 0.0 | +1.0 ± 1.2 (n = 3) | within two SE |",
+        "| cheetah | 300K (cheetah) | 90.5 ± 0.5 (2/3 seeds) | 76.7 ± 3.3 | +10.5 ± 0.5 (n = 2) | MOORL (K = 4) ahead |",
+        "| other | 300K (other) | 1.0 (1/3 seeds) | missing | — | — |",
+    ]
