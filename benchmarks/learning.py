@@ -305,7 +305,10 @@ def command_report(args: argparse.Namespace) -> None:
         for task, base in PAPER_BUDGET_TASKS.items()
         if base is not None
     }
-    shorter_runs = {task: [(name, TASKS[name].timesteps) for name in names] for task, names in shorter_tasks.items()}
+    shorter_runs = {
+        task: sorted(((name, TASKS[name].timesteps) for name in names), key=lambda run: run[1])
+        for task, names in shorter_tasks.items()
+    }
     budget_lines += paper_budget.across_budgets_lines(budget_tasks, LONG_METHODS, SEEDS, cells, shorter_runs, budget)
     comparison = [(LONG_METHODS[0], LONG_METHODS[1])]  # finished cells only: the aggregate of complete runs
     aggregates = default_aggregates(main_tasks, MAIN_METHODS, SEEDS, studies)

@@ -216,7 +216,8 @@ def across_budgets_lines(
     :param tasks: the 300K tasks
     :param methods: (method, reference)
     :param seeds: the seeds
-    :param cells: every finished cell (running ones are left out: their score is not final)
+    :param cells: every finished cell (running ones are left out: their score is not final; a seed counts where
+        both methods' runs finished)
     :param shorter: per task, the (task, budget) of its shorter runs on the same dataset, shortest first
     :param budget: the 300K tasks' number of steps
     """
@@ -224,8 +225,9 @@ def across_budgets_lines(
     lines = [
         "",
         f"Across budgets: the final score of separate runs of each budget (the meta step annealed over each run's own "
-        f"budget), finished runs only, and {LABELS[method]} - {LABELS[reference]} paired by seed. Order: a paired "
-        "difference beyond two standard errors, else within two (no order).",
+        f"budget), over the seeds where both runs finished, and {LABELS[method]} - {LABELS[reference]} paired by seed. "
+        "Order: a paired difference beyond two standard errors, else within two (no order); with n = 3, two standard "
+        "errors is about an 82 % interval (Student's t, 2 degrees of freedom), not a significance test.",
         "",
         f"| task | runs | {LABELS[method]} | {LABELS[reference]} | difference, paired | order |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -235,12 +237,13 @@ def across_budgets_lines(
             by_key = _by_task_and_method([run_task], methods, seeds, [c for c in cells if not c.get("running")])
             ours = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, method), [])}
             theirs = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, reference), [])}
-            pairs = [(ours[s], theirs[s]) for s in sorted(ours.keys() & theirs.keys())]
+            both = sorted(ours.keys() & theirs.keys())
+            pairs = [(ours[s], theirs[s]) for s in both]
             row = [
                 task,
                 f"{run_budget // 1000}K ({run_task})",
-                format_runs(list(ours.values()), len(seeds)),
-                format_runs(list(theirs.values()), len(seeds)),
+                format_runs([ours[s] for s in both], len(seeds)),
+                format_runs([theirs[s] for s in both], len(seeds)),
                 paired_difference(pairs),
                 _paired_order(pairs, LABELS[method], LABELS[reference]),
             ]
@@ -253,6 +256,8 @@ def _paired_order(pairs: Sequence[tuple[float, float]], ours: str, theirs: str) 
     if len(pairs) < 2:
         return "—"
     mean, se = mean_se([a - b for a, b in pairs])
+    if not np.isfinite(mean) or not np.isfinite(se):  # a run that diverged: no order to read
+        return "—"
     if abs(mean) <= 2 * se:
         return "within two SE"
     return f"{ours if mean > 0 else theirs} ahead"

@@ -141,6 +141,14 @@ def test_across_budgets_pairs_the_final_scores_of_each_budget_s_runs() -> None:
     assert rows == [
         "| cheetah | 30K (cheetah-30k) | 21.0 ± 0.6 | 31.0 ± 0.6 | -10.0 ± 0.0 (n = 3) | SAC + symmetric sampling ahead |",
         "| cheetah | 100K (cheetah-100k) | 51.0 ± 1.2 | 50.0 ± 0.0 | +1.0 ± 1.2 (n = 3) | within two SE |",
-        "| cheetah | 300K (cheetah) | 90.5 ± 0.5 (2/3 seeds) | 76.7 ± 3.3 | +10.5 ± 0.5 (n = 2) | MOORL (K = 4) ahead |",
-        "| other | 300K (other) | 1.0 (1/3 seeds) | missing | — | — |",
+        # the seeds where both finished: symmetric's seed 2 is left out of its column, as of the difference
+        "| cheetah | 300K (cheetah) | 90.5 ± 0.5 (2/3 seeds) | 80.0 ± 0.0 (2/3 seeds) | +10.5 ± 0.5 (n = 2) "
+        "| MOORL (K = 4) ahead |",
+        "| other | 300K (other) | missing | missing | — | — |",
     ]
+    # a run that diverged gives no order
+    diverged = [_cell("moorl", seed, [float("nan")] * 30) for seed in range(2)] + [
+        _cell("symmetric", s, [1.0] * 30) for s in range(2)
+    ]
+    lines = paper_budget.across_budgets_lines(["cheetah"], ("moorl", "symmetric"), [0, 1], diverged, {}, 300_000)
+    assert lines[-1].endswith("| +nan ± nan (n = 2) | — |")

@@ -330,18 +330,20 @@ def test_train_after_load_uses_the_offline_data(pendulum_dataset, tmp_path):
     assert any(output.__class__.__name__ == "TensorBoardOutputFormat" for output in loaded.logger.output_formats)
 
 
-@pytest.mark.parametrize("where", ["actor", "critic", "temperature"])
+@pytest.mark.parametrize("where", ["actor", "critic", "temperature", "fixed temperature"])
 def test_a_model_with_weights_that_are_not_finite_is_refused_by_name(where, tmp_path):
     """A run that diverged saves NaN weights; loaded silently, its every action and update was NaN."""
-    model = MOORL("MlpPolicy", "Pendulum-v1", **SMALL)
+    model = MOORL("MlpPolicy", "Pendulum-v1", **({"ent_coef": 0.2} if where == "fixed temperature" else {}), **SMALL)
     with th.no_grad():
         if where == "temperature":
             model.log_ent_coef.fill_(float("nan"))
+        elif where == "fixed temperature":
+            model.ent_coef_tensor.fill_(float("nan"))
         else:
             next(getattr(model, where).parameters())[0, 0] = float("inf" if where == "critic" else "nan")
     model.save(tmp_path / "diverged.zip")
     named = {"actor": r"policy\.actor\.latent_pi\.0\.weight", "critic": r"policy\.critic\.qf0\.0\.weight"}
-    shown = named.get(where, "log_ent_coef")
+    shown = named.get(where, "log_ent_coef" if where == "temperature" else "ent_coef_tensor")
     with pytest.raises(ValueError, match=rf"diverged\.zip holds NaN or infinite values \({shown}\).*diverged"):
         MOORL.load(tmp_path / "diverged.zip")
     with open(tmp_path / "diverged.zip", "rb") as file, pytest.raises(ValueError, match=r"diverged\.zip holds NaN"):
