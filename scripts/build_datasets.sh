@@ -34,9 +34,9 @@
 # SMALL_STEPS=2000 (measured, without medium-replay); at the defaults, 515 s for the 16 datasets of
 # `benchmarks/learning.py datasets` (measured before its 1M halfcheetah-random pin, which adds 3 to 14 min:
 # benchmarks/results/datasets.md), plus medium-replay: a training
-# run per environment (SB3's SAC at its defaults, issue #37) until it reaches the medium level, about 1 to 2 hours
-# each (estimated; D4RL's buffers hold 402K / 202K / 302K transitions). The old MOORL-based recipe took 74 min for
-# Hopper, 29 min for HalfCheetah and 99 min for Walker2d (docs/datasets.md; each dataset's time is printed and
+# run per environment (SB3's SAC at its defaults, issue #37) until it reaches the medium level: 55 min (Hopper, 125K
+# steps), 56 min (HalfCheetah, 155K) and 35 min (Walker2d, 100K), measured (D4RL's buffers: 402K / 202K / 302K).
+# The old MOORL-based recipe took 74 min for Hopper, 29 min for HalfCheetah and 99 min for Walker2d (docs/datasets.md; each dataset's time is printed and
 # stored in its metadata).
 set -euo pipefail
 
