@@ -232,22 +232,23 @@ def across_budgets_lines(
         f"| task | runs | {LABELS[method]} | {LABELS[reference]} | difference, paired | order |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
-    for task in tasks:
-        for run_task, run_budget in [*shorter.get(task, ()), (task, budget)]:
-            by_key = _by_task_and_method([run_task], methods, seeds, [c for c in cells if not c.get("running")])
-            ours = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, method), [])}
-            theirs = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, reference), [])}
-            both = sorted(ours.keys() & theirs.keys())
-            pairs = [(ours[s], theirs[s]) for s in both]
-            row = [
-                task,
-                f"{run_budget // 1000}K ({run_task})",
-                format_runs([ours[s] for s in both], len(seeds)),
-                format_runs([theirs[s] for s in both], len(seeds)),
-                paired_difference(pairs),
-                _paired_order(pairs, LABELS[method], LABELS[reference]),
-            ]
-            lines.append("| " + " | ".join(row) + " |")
+    runs = [(task, *run) for task in tasks for run in [*shorter.get(task, ()), (task, budget)]]
+    finished = [cell for cell in cells if not cell.get("running")]
+    by_key = _by_task_and_method([run_task for _, run_task, _ in runs], methods, seeds, finished)
+    for task, run_task, run_budget in runs:
+        ours = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, method), [])}
+        theirs = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, reference), [])}
+        both = sorted(ours.keys() & theirs.keys())
+        pairs = [(ours[s], theirs[s]) for s in both]
+        row = [
+            task,
+            f"{run_budget // 1000}K ({run_task})",
+            format_runs([ours[s] for s in both], len(seeds)),
+            format_runs([theirs[s] for s in both], len(seeds)),
+            paired_difference(pairs),
+            _paired_order(pairs, LABELS[method], LABELS[reference]),
+        ]
+        lines.append("| " + " | ".join(row) + " |")
     return lines
 
 
