@@ -13,6 +13,7 @@ import pytest
 import torch as th
 from conftest import dataset_path
 from stable_baselines3 import SAC
+from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_moorl import MOORL
 from sb3_moorl.moorl.model_file import check_model_file
@@ -348,6 +349,13 @@ def test_a_model_with_weights_that_are_not_finite_is_refused_by_name(where, tmp_
         MOORL.load(tmp_path / "diverged.zip")
     with open(tmp_path / "diverged.zip", "rb") as file, pytest.raises(ValueError, match=r"diverged\.zip holds NaN"):
         MOORL.load(file)
+    # The way the error gives to look inside: the settings and the tensors, as saved
+    with pytest.raises(ValueError, match=r"To look inside it, stable_baselines3\.common\.save_util\.load_from_zip_file"):
+        MOORL.load(tmp_path / "diverged.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "diverged.zip")
+    assert data is not None and data["inner_steps"] == model.inner_steps and params is not None and variables is not None
+    saved = {f"policy.{name}": value for name, value in params["policy"].items()} | variables
+    assert not th.isfinite(saved[shown.replace("\\", "")]).all()
 
 
 @pytest.mark.parametrize("with_dataset", [False, True])

@@ -134,7 +134,9 @@ def check_weights_are_finite(model: BaseAlgorithm, path: str | pathlib.Path | io
         shown = ", ".join(not_finite[:3]) + (f" and {len(not_finite) - 3} more" if len(not_finite) > 3 else "")
         raise ValueError(
             f"The model in {name} holds NaN or infinite values ({shown}): the run that saved it diverged. Load a "
-            "checkpoint saved before it diverged, or train again (a lower learning rate, or a smaller meta_learning_rate)."
+            "checkpoint saved before it diverged, or train again (a lower learning rate, or a smaller meta_learning_rate). "
+            "To look inside it, stable_baselines3.common.save_util.load_from_zip_file(path) returns its settings and "
+            "tensors without building the model."
         )
 
 
