@@ -286,6 +286,20 @@ def _mean_by_step(cells: Sequence[Cell], key: str) -> tuple[list[int], list[floa
     return steps, [float(np.mean(values_at(cells, step, key))) for step in steps]
 
 
+def runs_label(runs: int, running: int) -> str:
+    """
+    How many runs a curve's mean is over, in its legend.
+
+    :param runs: The runs the mean is over
+    :param running: How many of them are still running (cut at their latest checkpoint)
+    :return: E.g. "3 runs", "1 run, running" or "3 runs, 1 of them running"
+    """
+    text = f"{runs} run" + ("" if runs == 1 else "s")
+    if running == 0:
+        return text
+    return f"{text}, running" if running == runs else f"{text}, {running} of them running"
+
+
 def plot(
     tasks: Sequence[str],
     methods: tuple[str, str],
@@ -325,8 +339,7 @@ def plot(
                 for cell in group:
                     ax.plot(cell["timesteps"][: len(cell[key])], cell[key], color=COLORS[name], alpha=0.3, linewidth=0.8)
                 if group:
-                    running = sum(bool(c.get("running")) for c in group)
-                    label = f"{LABELS[name]} ({len(group)} runs" + (f", {running} running)" if running else ")")
+                    label = f"{LABELS[name]} ({runs_label(len(group), sum(bool(c.get('running')) for c in group))})"
                     ax.plot(*_mean_by_step(group, key), "o-", color=COLORS[name], linewidth=2, markersize=3, label=label)
                 if shorter and task in shorter:
                     short_name, short_cells = shorter[task]

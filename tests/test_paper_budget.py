@@ -91,6 +91,15 @@ def test_figure_with_running_and_shorter_runs(tmp_path: Any) -> None:
     assert (tmp_path / name).stat().st_size > 0
 
 
+def test_the_legend_says_how_many_runs_a_mean_is_over_and_which_are_running() -> None:
+    # "1 runs, 1 running" read as a finished run beside a running one
+    assert paper_budget.runs_label(3, 0) == "3 runs"
+    assert paper_budget.runs_label(1, 0) == "1 run"
+    assert paper_budget.runs_label(1, 1) == "1 run, running"
+    assert paper_budget.runs_label(2, 2) == "2 runs, running"
+    assert paper_budget.runs_label(3, 1) == "3 runs, 1 of them running"
+
+
 def test_the_anneal_s_end_is_paired_on_finished_runs_and_the_evaluations_ahead_counted() -> None:
     cells = [
         # seed 0: MOORL 2 behind over the last 4 evaluations (270K to 300K), ahead at the 26 before
