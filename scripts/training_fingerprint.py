@@ -10,7 +10,11 @@ This script prints, for the code it imports:
 * with ``--dataset ID --env ENV``, the SHA-256 of the offline buffer's tensors built from that stored dataset (a
   change in how a dataset is read).
 
-Run it on both versions, on the same machine, and compare the lines (another CPU gives other numbers):
+The runs are small (32 x 32 networks, batches of 32) so that the check is quick; ``--cells-scale`` takes the learning
+cells' sizes (2 x 256 networks, batches of 256: the paper's), whose matrix products may take other kernels, for a
+check of one machine against another (a cell resumed on another CPU).
+
+Run it on both versions, on the same machine, and compare the lines (another CPU may give other numbers):
 
     git worktree add /tmp/base <base commit>
     PYTHONPATH=/tmp/base python scripts/training_fingerprint.py > before.txt
@@ -49,8 +53,13 @@ def digest(tensors: Iterable[tuple[str, th.Tensor]]) -> str:
     return sha.hexdigest()[:16]
 
 
-def training_fingerprints() -> list[str]:
-    """One line per variant: its name, the weights' SHA-256 and the entropy temperature after a short learn()."""
+def training_fingerprints(width: int = 32, batch_size: int = 32) -> list[str]:
+    """
+    One line per variant: its name, the weights' SHA-256 and the entropy temperature after a short learn().
+
+    :param width: Units in each of the two hidden layers of the actor and the critics
+    :param batch_size: Minibatch size of each gradient step
+    """
     from sb3_moorl import MOORL
     from sb3_moorl.datasets import collect_dataset
 
@@ -66,8 +75,8 @@ def training_fingerprints() -> list[str]:
             for name, options in VARIANTS.items():
                 dataset = None if name == "online-only" else "local/pendulum/fingerprint-v0"
                 model = MOORL(
-                    "MlpPolicy", "Pendulum-v1", dataset, batch_size=32, learning_starts=100, seed=0,
-                    policy_kwargs={"net_arch": [32, 32]}, **options,  # type: ignore[arg-type]
+                    "MlpPolicy", "Pendulum-v1", dataset, batch_size=batch_size, learning_starts=100, seed=0,
+                    policy_kwargs={"net_arch": [width, width]}, **options,  # type: ignore[arg-type]
                 )  # fmt: skip
                 model.learn(400)
                 assert model.log_ent_coef is not None
@@ -102,6 +111,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--dataset", default=None, help="also hash the offline buffer of this stored dataset")
     parser.add_argument("--env", default=None, help="the environment of --dataset (its spaces)")
+    parser.add_argument("--cells-scale", action="store_true", help="2 x 256 networks and batches of 256, as the cells")
     args = parser.parse_args()
     if (args.dataset is None) != (args.env is None):
         parser.error("give --dataset and --env together")
@@ -109,10 +119,12 @@ def main() -> None:
 
     th.set_num_threads(1)  # one thread, as the cells run: the same reductions in the same order
     # To stderr: the lines on stdout are the ones to compare
-    print(f"code: {os.path.dirname(os.path.abspath(sb3_moorl.__file__))}, torch {th.__version__}", file=sys.stderr)
+    code = os.path.dirname(os.path.abspath(sb3_moorl.__file__))
+    print(f"code: {code}, torch {th.__version__} ({th.backends.cpu.get_cpu_capability()})", file=sys.stderr)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Minari's and gymnasium's reminders
-        for line in training_fingerprints():
+        width, batch_size = (256, 256) if args.cells_scale else (32, 32)
+        for line in training_fingerprints(width, batch_size):
             print(line)
         if args.dataset is not None:
             print(buffer_fingerprint(args.dataset, args.env))

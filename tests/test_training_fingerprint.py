@@ -19,12 +19,16 @@ def fingerprint():
     return module
 
 
-@pytest.mark.slow  # two rounds of three 400-step runs
+@pytest.mark.slow  # three rounds of three 400-step runs
 def test_the_same_code_gives_the_same_lines(fingerprint, minari_store):
     first = fingerprint.training_fingerprints()
     assert [line.split(":")[0] for line in first] == ["moorl", "symmetric", "online-only"]
     assert len({line.split(", ")[0] for line in first}) == 3  # three training paths, three weight hashes
     assert fingerprint.training_fingerprints() == first
+    # other sizes (--cells-scale takes the cells' 256) train other networks: every line changes
+    other = fingerprint.training_fingerprints(width=16, batch_size=16)
+    assert [line.split(":")[0] for line in other] == ["moorl", "symmetric", "online-only"]
+    assert not set(other) & set(first)
     assert os.environ["MINARI_DATASETS_PATH"] == minari_store  # its temporary store is gone, the caller's is back
 
 
