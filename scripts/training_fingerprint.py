@@ -123,8 +123,7 @@ def main() -> None:
     print(f"code: {code}, torch {th.__version__} ({th.backends.cpu.get_cpu_capability()})", file=sys.stderr)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Minari's and gymnasium's reminders
-        width, batch_size = (256, 256) if args.cells_scale else (32, 32)
-        for line in training_fingerprints(width, batch_size):
+        for line in training_fingerprints(width=256, batch_size=256) if args.cells_scale else training_fingerprints():
             print(line)
         if args.dataset is not None:
             print(buffer_fingerprint(args.dataset, args.env))
