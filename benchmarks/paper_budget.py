@@ -286,18 +286,33 @@ def _mean_by_step(cells: Sequence[Cell], key: str) -> tuple[list[int], list[floa
     return steps, [float(np.mean(values_at(cells, step, key))) for step in steps]
 
 
-def runs_label(runs: int, running: int) -> str:
+def runs_label(finished: int, running: int) -> str:
     """
-    How many runs a curve's mean is over, in its legend.
+    What a curve's mean is over, in its legend: the finished runs where there are any (a running run beside them is
+    drawn dashed and left out, as the tables leave it out), the running ones otherwise.
 
-    :param runs: The runs the mean is over
-    :param running: How many of them are still running (cut at their latest checkpoint)
-    :return: E.g. "3 runs", "1 run, running" or "3 runs, 1 of them running"
+    :param finished: The finished runs
+    :param running: The runs still running (cut at their latest checkpoint)
+    :return: E.g. "3 runs", "1 run, running" or "2 runs; 1 running, dashed, not in the mean"
     """
+    runs = finished or running
     text = f"{runs} run" + ("" if runs == 1 else "s")
     if running == 0:
         return text
-    return f"{text}, running" if running == runs else f"{text}, {running} of them running"
+    return f"{text}, running" if finished == 0 else f"{text}; {running} running, dashed, not in the mean"
+
+
+def mean_curve(cells: Sequence[Cell], key: str) -> tuple[list[int], list[float]]:
+    """
+    A method's thick curve: at each step, the mean of ``key`` over the finished runs that reached it, or over the
+    running ones where none has finished. A running run averaged in would move the mean where it stops.
+
+    :param cells: one method's runs of one task, finished and running (``running`` set)
+    :param key: ``"normalized_score"`` or ``"q_value"``
+    :return: the steps and the means
+    """
+    finished = [cell for cell in cells if not cell.get("running")]
+    return _mean_by_step(finished or list(cells), key)
 
 
 def plot(
@@ -310,7 +325,7 @@ def plot(
     shorter: Mapping[str, tuple[str, Sequence[Cell]]] | None = None,
 ) -> str:
     """
-    Score and Q over the run, per seed (thin) and their mean (thick, over the seeds that reached each step), with
+    Score and Q over the run, per seed (thin; dashed while running) and their mean (thick: ``mean_curve``), with
     MOORL's meta step size (``1 - t / budget``, the default anneal) on the score panel, and the mean curves of a
     shorter run of the task (``shorter``: task -> its name and cells) dashed beside them.
 
@@ -337,10 +352,13 @@ def plot(
             for name in methods:
                 group = [c for c in cells if c["task"] == task and c["method"] == name and c["seed"] in seeds and c[key]]
                 for cell in group:
-                    ax.plot(cell["timesteps"][: len(cell[key])], cell[key], color=COLORS[name], alpha=0.3, linewidth=0.8)
+                    style = "--" if cell.get("running") else "-"
+                    steps = cell["timesteps"][: len(cell[key])]
+                    ax.plot(steps, cell[key], style, color=COLORS[name], alpha=0.3, linewidth=0.8)
                 if group:
-                    label = f"{LABELS[name]} ({runs_label(len(group), sum(bool(c.get('running')) for c in group))})"
-                    ax.plot(*_mean_by_step(group, key), "o-", color=COLORS[name], linewidth=2, markersize=3, label=label)
+                    running = sum(bool(c.get("running")) for c in group)
+                    label = f"{LABELS[name]} ({runs_label(len(group) - running, running)})"
+                    ax.plot(*mean_curve(group, key), "o-", color=COLORS[name], linewidth=2, markersize=3, label=label)
                 if shorter and task in shorter:
                     short_name, short_cells = shorter[task]
                     short = [c for c in short_cells if c["method"] == name and c[key]]

@@ -95,9 +95,21 @@ def test_the_legend_says_how_many_runs_a_mean_is_over_and_which_are_running() ->
     # "1 runs, 1 running" read as a finished run beside a running one
     assert paper_budget.runs_label(3, 0) == "3 runs"
     assert paper_budget.runs_label(1, 0) == "1 run"
-    assert paper_budget.runs_label(1, 1) == "1 run, running"
-    assert paper_budget.runs_label(2, 2) == "2 runs, running"
-    assert paper_budget.runs_label(3, 1) == "3 runs, 1 of them running"
+    assert paper_budget.runs_label(0, 1) == "1 run, running"
+    assert paper_budget.runs_label(0, 2) == "2 runs, running"
+    assert paper_budget.runs_label(2, 1) == "2 runs; 1 running, dashed, not in the mean"
+
+
+def test_the_mean_curve_leaves_a_running_run_out_beside_finished_ones() -> None:
+    finished = _cell("moorl", 0, [10.0] * 30)
+    running = {**_cell("moorl", 1, [20.0] * 5), "running": True, "num_timesteps": 50_000}
+    # averaged in, the running run would lift the mean to 15 over its first 5 evaluations, then drop it to 10
+    steps, means = paper_budget.mean_curve([finished, running], "normalized_score")
+    assert steps == finished["timesteps"] and means == [10.0] * 30
+    # with no run finished, the curve is the running runs' mean
+    other = {**_cell("moorl", 2, [30.0] * 3), "running": True, "num_timesteps": 30_000}
+    steps, means = paper_budget.mean_curve([running, other], "normalized_score")
+    assert steps == running["timesteps"] and means == [25.0] * 3 + [20.0] * 2
 
 
 def test_the_anneal_s_end_is_paired_on_finished_runs_and_the_evaluations_ahead_counted() -> None:
