@@ -115,8 +115,7 @@ def section_lines(
     for task in tasks:
         for name in methods:
             group = sorted((c for c in by_key.get((task, name), []) if c["normalized_score"]), key=lambda c: c["seed"])
-            finished_runs = [cell for cell in group if not cell.get("running")]
-            running_runs = [cell for cell in group if cell.get("running")]
+            finished_runs, running_runs = split_running(group)
             rows: list[tuple[str, list[Cell], Callable[[list[float]], str]]] = []
             if finished_runs or not running_runs:  # "0 finished" (missing) only where nothing runs either
                 rows.append((f"{len(finished_runs)} finished", finished_runs, lambda values: format_runs(values, n_seeds)))
@@ -233,7 +232,7 @@ def across_budgets_lines(
         "| --- | --- | --- | --- | --- | --- |",
     ]
     runs = [(task, *run) for task in tasks for run in [*shorter.get(task, ()), (task, budget)]]
-    finished = [cell for cell in cells if not cell.get("running")]
+    finished, _ = split_running(cells)
     by_key = _by_task_and_method([run_task for _, run_task, _ in runs], methods, seeds, finished)
     for task, run_task, run_budget in runs:
         ours = {cell["seed"]: final(cell["normalized_score"]) for cell in by_key.get((run_task, method), [])}
@@ -274,6 +273,11 @@ def _by_task_and_method(
     return by_key
 
 
+def split_running(cells: Sequence[Cell]) -> tuple[list[Cell], list[Cell]]:
+    """The finished runs and the running ones (``running`` set: read from a checkpoint), each in the given order."""
+    return [cell for cell in cells if not cell.get("running")], [cell for cell in cells if cell.get("running")]
+
+
 def _mean_from(cell: Cell, start: int) -> float | None:
     """The mean score of a run over its evaluations from ``start`` on (None where it has none)."""
     scores = [score for step, score in series_at(cell).items() if step >= start]
@@ -311,8 +315,8 @@ def mean_curve(cells: Sequence[Cell], key: str) -> tuple[list[int], list[float]]
     :param key: ``"normalized_score"`` or ``"q_value"``
     :return: the steps and the means
     """
-    finished = [cell for cell in cells if not cell.get("running")]
-    return _mean_by_step(finished or list(cells), key)
+    finished, running = split_running(cells)
+    return _mean_by_step(finished or running, key)
 
 
 def plot(
@@ -356,8 +360,8 @@ def plot(
                     steps = cell["timesteps"][: len(cell[key])]
                     ax.plot(steps, cell[key], style, color=COLORS[name], alpha=0.3, linewidth=0.8)
                 if group:
-                    running = sum(bool(c.get("running")) for c in group)
-                    label = f"{LABELS[name]} ({runs_label(len(group) - running, running)})"
+                    finished, running = split_running(group)
+                    label = f"{LABELS[name]} ({runs_label(len(finished), len(running))})"
                     ax.plot(*mean_curve(group, key), "o-", color=COLORS[name], linewidth=2, markersize=3, label=label)
                 if shorter and task in shorter:
                     short_name, short_cells = shorter[task]
